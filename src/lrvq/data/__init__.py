@@ -1,0 +1,35 @@
+"""Data layer: dataset readers, splits, cache and statistics, all returning SceneSets.
+
+    from lrvq.data import load_dataset
+    train = load_dataset("sdd", "fit")      # train minus the seeded validation scenes
+"""
+
+from .batch import DatasetInfo, SceneBatch, SceneSet, pack_scenes
+from .paths import DataError, resolve_data_dir
+from .readers import (
+    KNOWN_SPECS,
+    TrackMeta,
+    TrackWindows,
+    dataset_info,
+    load_dataset,
+    load_tracks_csv,
+    load_tracks_csv_with_meta,
+)
+from .splits import SPLITS
+
+__all__ = [
+    "DataError",
+    "DatasetInfo",
+    "KNOWN_SPECS",
+    "SPLITS",
+    "SceneBatch",
+    "SceneSet",
+    "TrackMeta",
+    "TrackWindows",
+    "dataset_info",
+    "load_dataset",
+    "load_tracks_csv",
+    "load_tracks_csv_with_meta",
+    "pack_scenes",
+    "resolve_data_dir",
+]

@@ -43,7 +43,8 @@ class SceneBatch:
     future:     (B, A, T, 2)  float32, positions to predict
     agent_mask: (B, A) bool, True for real agents, False for padding
     info:       the dataset's facts (step, unit, horizons)
-    scene_ids:  (B,) int64 index of each scene in its split (for tracing results back)
+    scene_ids:  (B,) int64 index of each scene in its published split (kept by subsets such as
+                fit/val, so results can be traced back to the source windows)
     """
 
     past: torch.Tensor
@@ -153,7 +154,7 @@ def pack_scenes(
             agent_mask=torch.ones(B, A, dtype=torch.bool),
             info=info,
         )
-    counts = np.array([p.shape[0] for p in past])
+    counts = np.array([p.shape[0] for p in past], dtype=np.int64)
     B, A = len(past), int(counts.max()) if len(counts) else 0
     P = np.zeros((B, A, info.past_len, 2), np.float32)
     F = np.zeros((B, A, info.future_len, 2), np.float32)

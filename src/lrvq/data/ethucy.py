@@ -1,0 +1,117 @@
+"""ETH/UCY text files and the sliding-window rule shared with user CSV tracks.
+
+Social-GAN rule, per file: sort the distinct frames, take every run of ``length`` consecutive
+distinct frames (stride 1), keep the pedestrians that have a row in all of them, and keep the run
+if at least ``min_agents`` pedestrians qualify. Each kept run is one scene.
+
+The windowing is vectorised over rows: with rows sorted by (group, agent, time) and unique,
+an agent covers the window starting at row ``i`` exactly when row ``i + length - 1`` belongs to
+the same agent and its time is ``span`` later. No per-pedestrian or per-run loop is needed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .paths import DataError
+
+VERSION = 1
+SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
+FOLDERS = ("train", "val", "test")
+
+
+@dataclass
+class Windows:
+    """Agent-windows grouped into scenes, agents of a scene contiguous.
+
+    rows:     (N,) index of each window's first row (rows sorted by group, agent, time)
+    counts:   (B,) agents per scene
+    group:    (B,) group code of each scene (file or csv scene)
+    start_t:  (B,) time value (frame rank or frame number) of each scene's first step
+    """
+
+    rows: np.ndarray
+    counts: np.ndarray
+    group: np.ndarray
+    start_t: np.ndarray
+
+
+def cut_windows(
+    group: np.ndarray, agent: np.ndarray, t: np.ndarray, length: int, span: int, min_agents: int
+) -> Windows:
+    """Find all windows of ``length`` rows spanning ``span`` time units, grouped by start time.
+
+    Inputs must be sorted by (group, agent, t) without duplicate (group, agent, t). Scenes come
+    out ordered by (group, start time), agents inside a scene by agent code.
+    """
+    n = len(t)
+    if n < length:
+        empty = np.zeros(0, np.int64)
+        return Windows(empty, empty, empty, empty)
+    i = np.arange(n - length + 1)
+    j = i + length - 1
+    ok = (agent[j] == agent[i]) & (group[j] == group[i]) & (t[j] - t[i] == span)
+    rows = i[ok]
+    rows = rows[np.lexsort((agent[rows], t[rows], group[rows]))]
+    g, s = group[rows], t[rows]
+    new = np.ones(len(rows), bool)
+    new[1:] = (g[1:] != g[:-1]) | (s[1:] != s[:-1])
+    first = np.flatnonzero(new)
+    counts = np.diff(np.append(first, len(rows)))
+    keep_scene = counts >= min_agents
+    keep_row = np.repeat(keep_scene, counts)
+    return Windows(rows[keep_row], counts[keep_scene], g[first][keep_scene], s[first][keep_scene])
+
+
+def gather(xy: np.ndarray, rows: np.ndarray, length: int) -> np.ndarray:
+    """(N, length, 2) float32 positions of the windows starting at ``rows``."""
+    return xy[rows[:, None] + np.arange(length)].astype(np.float32)
+
+
+def read_ethucy_file(path: Path) -> pd.DataFrame:
+    """One ``frame ped x y`` file (tab separated, no header) as a float DataFrame."""
+    try:
+        df = pd.read_csv(path, sep=r"\s+", header=None, names=["frame", "ped", "x", "y"])
+        return df.astype(np.float64)
+    except (ValueError, pd.errors.ParserError) as e:
+        raise DataError(f"{path}: cannot read as 'frame ped x y' text: {e}") from None
+
+
+def ethucy_files(data_dir: Path, scene: str, folder: str) -> list[Path]:
+    """The sorted text files of one leave-one-out folder and split."""
+    if scene not in SCENES:
+        raise DataError(f"unknown ETH/UCY scene {scene!r}; known: {', '.join(SCENES)}")
+    root = data_dir / "ethucy" / scene / folder
+    files = sorted(root.glob("*.txt"))
+    if not files:
+        raise DataError(f"no ETH/UCY files found in {root}")
+    return files
+
+
+def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, min_agents: int = 2):
+    """Social-GAN windows of all ``files`` (runs never cross files): flat arrays and counts."""
+    length = past_len + future_len
+    parts, counts = [], []
+    for path in files:
+        df = read_ethucy_file(path)
+        frame = df["frame"].to_numpy()
+        ped = df["ped"].to_numpy()
+        xy = df[["x", "y"]].to_numpy()
+        rank = np.unique(frame, return_inverse=True)[1].reshape(-1)
+        order = np.lexsort((rank, ped))
+        rank, ped, xy = rank[order], ped[order], xy[order]
+        if np.any((ped[1:] == ped[:-1]) & (rank[1:] == rank[:-1])):
+            raise DataError(f"{path}: a pedestrian has two rows in one frame")
+        w = cut_windows(np.zeros(len(ped), np.int64), ped, rank, length, length - 1, min_agents)
+        parts.append(gather(xy, w.rows, length))
+        counts.append(w.counts)
+    traj = np.concatenate(parts) if parts else np.zeros((0, length, 2), np.float32)
+    return {
+        "past": traj[:, :past_len],
+        "future": traj[:, past_len:],
+        "counts": np.concatenate(counts).astype(np.int64),
+    }

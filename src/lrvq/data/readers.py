@@ -1,0 +1,213 @@
+"""Dataset specs -> SceneSets: the one entry point (``load_dataset``) every command uses.
+
+A spec names a dataset (``sdd``, ``ethucy:<scene>``, ``nfl``, ``nba``, ``nba-cle``,
+``csv:<path>``). Each published split is read once, windowed, cached (see ``cache.py``) and
+packed into a SceneSet; "fit" and "val" are then carved from "train" by whole scenes
+(``splits.py``), except for ETH/UCY whose maintainers already provide a val/ folder.
+
+Scene ids of a carved split ("fit", "val") keep their index in the full "train" split, so a
+result can always be traced back to the source windows (and, for CSV input, to agent ids).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from . import ethucy, sdd, sports, tracks_csv
+from .batch import DatasetInfo, SceneSet, pack_scenes
+from .cache import cached_arrays
+from .paths import DataError, resolve_data_dir
+from .splits import carve_val, check_split
+
+KNOWN_SPECS = (
+    "sdd", "ethucy:<" + "|".join(ethucy.SCENES) + ">", "nfl", "nba", "nba-cle", "csv:<path>"
+)
+
+_PED = dict(step_seconds=0.4, past_len=8, future_len=12, horizons=(4.8,))
+_INFO = {
+    "sdd": DatasetInfo("sdd", unit="px", scale=50.0, **_PED),
+    "ethucy": DatasetInfo("ethucy", unit="m", scale=2.0, **_PED),
+    "nfl": DatasetInfo("nfl", 0.2, "m", 8, 16, (1.0, 2.0, 3.2), 25.0),
+    "nba": DatasetInfo("nba", 0.2, "m", 10, 20, (1.0, 2.0, 3.0, 4.0), 5.0),
+    "nba-cle": DatasetInfo("nba-cle", 0.2, "m", 10, 20, (1.0, 2.0, 3.0, 4.0), 5.0),
+}
+# Options each reader accepts, with defaults. For csv only the first four change the windows.
+_OPTIONS: dict[str, dict[str, Any]] = {
+    "sdd": {},
+    "ethucy": {"min_agents": 2},
+    "nfl": {"nfl_2017_only": False},
+    "nba": {},
+    "nba-cle": {},
+    "csv": {"frame_step": None, "past_len": 8, "future_len": 12, "min_agents": 1,
+            "step_seconds": 0.4, "unit": "m", "scale": 2.0},
+}
+_CSV_WINDOW_OPTIONS = ("frame_step", "past_len", "future_len", "min_agents")
+
+
+def _parse(spec: str) -> tuple[str, str]:
+    """``"ethucy:eth"`` -> ``("ethucy", "eth")``; unknown specs fail listing the known ones."""
+    kind, _, arg = str(spec).partition(":")
+    kind = kind.strip().lower()
+    if kind == "csv" and arg:
+        return kind, arg
+    if kind == "ethucy" and arg.strip().lower() in ethucy.SCENES:
+        return kind, arg.strip().lower()
+    if kind in ("sdd", "nfl", "nba", "nba-cle") and not arg:
+        return kind, ""
+    raise DataError(f"unknown dataset spec {spec!r}; known: {', '.join(KNOWN_SPECS)}")
+
+
+def _options(kind: str, given: dict[str, Any]) -> dict[str, Any]:
+    allowed = _OPTIONS[kind]
+    unknown = sorted(set(given) - set(allowed))
+    if unknown:
+        known = ", ".join(allowed) or "none"
+        raise DataError(
+            f"unknown option(s) {', '.join(unknown)} for dataset {kind!r} (accepted: {known})"
+        )
+    return {**allowed, **given}
+
+
+def dataset_info(spec: str, **reader_options: Any) -> DatasetInfo:
+    """Facts about a dataset (step, unit, lengths, horizons, scale) without reading any data.
+
+    For ``csv:`` specs the values come from the reader options (defaults: 0.4 s, metres,
+    8 past / 12 future steps, horizon = the whole future, scale 2.0).
+    """
+    kind, arg = _parse(spec)
+    opts = _options(kind, reader_options)
+    if kind == "ethucy":
+        return replace(_INFO["ethucy"], name=f"ethucy:{arg}")
+    if kind == "csv":
+        step, future = float(opts["step_seconds"]), int(opts["future_len"])
+        return DatasetInfo(f"csv:{arg}", step, str(opts["unit"]), int(opts["past_len"]), future,
+                           (round(step * future, 6),), float(opts["scale"]))
+    return _INFO[kind]
+
+
+def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) -> dict[str, np.ndarray]:
+    """The cached flat arrays of one published split (``source``) of a dataset."""
+    if kind == "csv":
+        path = Path(arg).expanduser().resolve()
+        if not path.is_file():
+            raise DataError(f"tracks file {path} not found")
+        window = {k: opts[k] for k in _CSV_WINDOW_OPTIONS}
+        return cached_arrays(
+            f"csv-{path.stem}", "all", {**window, "path": str(path)}, tracks_csv.VERSION, [path],
+            lambda: tracks_csv.window_tracks_csv(path, **window),
+        )
+    root = resolve_data_dir(data_dir)
+    if kind == "sdd":
+        path = sdd.sdd_file(root, source)
+        if not path.is_file():
+            raise DataError(f"data file {path} not found (SDD TrajNet CSV, see the sdd README)")
+        return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(path))
+    if kind == "ethucy":
+        files = ethucy.ethucy_files(root, arg, source)
+        build = lambda: ethucy.window_ethucy(files, min_agents=int(opts["min_agents"]))  # noqa: E731
+        return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
+    if kind == "nfl":
+        path = root / "nfl" / f"nfl_{source}.npz"
+        if not path.is_file():
+            raise DataError(f"data file {path} not found (see the nfl README)")
+        build = lambda: sports.read_nfl(path, nfl_2017_only=bool(opts["nfl_2017_only"]))  # noqa: E731
+        return cached_arrays("nfl", source, opts, sports.VERSION, [path], build)
+    path = root / "nba" / f"{'nba' if kind == 'nba' else 'nba5hz_cle'}_{source}.npz"
+    if not path.is_file():  # read_nba raises the message that says the LED set is not built
+        sports.read_nba(path, led=kind == "nba")
+    return cached_arrays(kind, source, {}, sports.VERSION, [path], lambda: sports.read_nba(path))
+
+
+def _pack(arrays: dict[str, np.ndarray], info: DatasetInfo):
+    """Flat agent-windows + agents per scene (or fixed (N, A, T, 2) arrays) -> SceneBatch."""
+    if "counts" not in arrays:
+        return pack_scenes(arrays["past"], arrays["future"], info)
+    if len(arrays["counts"]) == 0:  # pack_scenes needs at least one scene
+        return pack_scenes(arrays["past"][:0, None], arrays["future"][:0, None], info)
+    cuts = np.cumsum(arrays["counts"])[:-1]
+    return pack_scenes(np.split(arrays["past"], cuts), np.split(arrays["future"], cuts), info)
+
+
+def load_dataset(
+    spec: str,
+    split: str,
+    data_dir: str | None = None,
+    val_fraction: float = 0.1,
+    split_seed: int = 0,
+    **reader_options: Any,
+) -> SceneSet:
+    """Load one split ("train", "val", "fit" = train minus val, or "test") as a SceneSet.
+
+    ETH/UCY: "val" is the provided val/ folder; "train" and "fit" are both the train/ folder.
+    CSV: there is no published split, so "train" and "test" are all windows, and "val"/"fit"
+    are carved from them as for the other datasets (overlapping windows of one track may then
+    fall on both sides: use it for smoke tests, not for model selection).
+    """
+    check_split(split)
+    kind, arg = _parse(spec)
+    opts = _options(kind, reader_options)
+    info = dataset_info(spec, **reader_options)
+    if kind == "ethucy":
+        source, carve = {"fit": "train"}.get(split, split), False
+    elif kind == "csv":
+        source, carve = "all", split in ("fit", "val")
+    else:
+        source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
+    scenes = SceneSet(_pack(_arrays(kind, arg, source, data_dir, opts), info), split)
+    if carve:
+        fit, val = carve_val(len(scenes), val_fraction, split_seed)
+        scenes = scenes.subset(fit if split == "fit" else val, split)
+    return scenes
+
+
+@dataclass(frozen=True)
+class TrackMeta:
+    """Where each (scene, slot) of a CSV SceneSet came from, to write forecasts back per agent.
+
+    scene:       (B,) the CSV ``scene`` value of each window ("" without a scene column)
+    start_frame: (B,) frame number of each window's first past step
+    agent_ids:   (B, A) agent_id of each slot, "" for padding (same padding as the SceneSet)
+    frame_step:  frames between two steps; step ``k`` of scene ``b`` is frame
+                 ``start_frame[b] + k * frame_step`` (past steps first, then future)
+
+    For a carved split index with the batch's ``scene_ids``: ``meta.agent_ids[batch.scene_ids]``.
+    """
+
+    scene: np.ndarray
+    start_frame: np.ndarray
+    agent_ids: np.ndarray
+    frame_step: int
+
+    def frames(self, scene_index: int, num_steps: int) -> np.ndarray:
+        """Frame numbers of the first ``num_steps`` steps of one window."""
+        return self.start_frame[scene_index] + self.frame_step * np.arange(num_steps)
+
+
+class TrackWindows(NamedTuple):
+    scenes: SceneSet
+    meta: TrackMeta
+
+
+def load_tracks_csv(path: str | Path, **options: Any) -> TrackWindows:
+    """All windows of a user CSV (split "test") plus the per-window ``TrackMeta``.
+
+    Options as for ``load_dataset("csv:<path>", ...)``: frame_step (default: the smallest frame
+    gap within a track), past_len 8, future_len 12, min_agents 1, step_seconds 0.4, unit "m",
+    scale 2.0.
+    """
+    spec = f"csv:{path}"
+    opts = _options("csv", options)
+    arrays = _arrays("csv", str(path), "all", None, opts)
+    batch = _pack(arrays, dataset_info(spec, **options))
+    mask = batch.agent_mask.numpy()
+    ids = np.full(mask.shape, "", dtype=arrays["agent_id"].dtype)
+    ids[mask] = arrays["agent_id"]  # row-major mask order is the packing order
+    meta = TrackMeta(arrays["scene"], arrays["start_frame"], ids, int(arrays["frame_step"]))
+    return TrackWindows(SceneSet(batch, "test"), meta)
+
+
+load_tracks_csv_with_meta = load_tracks_csv  # the name the design notes used

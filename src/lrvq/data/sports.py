@@ -1,0 +1,63 @@
+"""Team-sport sets (NFL, NBA) stored as fixed-size npz arrays: every scene has all its agents."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .paths import DataError, require_file
+
+VERSION = 1
+YARD_M = 0.9144
+NBA_FT_PER_LED_M = 94 / 28  # LED's metres: court length 94 ft mapped to 28 m
+NBA_LED_HINT = (
+    "the LED-comparable NBA benchmark is not built (the raw SportVU logs are not available); "
+    "see shared/data/nba/README.md, 'Building the LED-comparable set', or use 'nba-cle'"
+)
+
+
+def _load(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise DataError(f"{path}: cannot read as npz: {e}") from None
+
+
+def _check_traj(path: Path, traj: np.ndarray, steps: int, agents: int | None) -> None:
+    if traj.ndim != 4 or traj.shape[1] != steps or traj.shape[3] != 2 or (
+        agents is not None and traj.shape[2] != agents
+    ):
+        want = f"(N, {steps}, {agents if agents else 'A'}, 2)"
+        raise DataError(f"{path}: 'traj' has shape {traj.shape}, expected {want}")
+
+
+def read_nfl(path: Path, past_len: int = 8, future_len: int = 16, nfl_2017_only: bool = False):
+    """(N, 23, T, 2) metres; ``nfl_2017_only`` keeps the Big Data Bowl 2017 plays (source 0)."""
+    z = _load(require_file(path))
+    if "traj" not in z:
+        raise DataError(f"{path}: no 'traj' array")
+    traj = z["traj"]
+    _check_traj(path, traj, past_len + future_len, 23)
+    if nfl_2017_only:
+        if "source" not in z:
+            raise DataError(f"{path}: nfl_2017_only needs a 'source' array")
+        traj = traj[z["source"] == 0]
+    traj = (traj.astype(np.float64) * YARD_M).astype(np.float32).transpose(0, 2, 1, 3)
+    return {"past": traj[:, :, :past_len], "future": traj[:, :, past_len:]}
+
+
+def read_nba(path: Path, past_len: int = 10, future_len: int = 20, led: bool = False):
+    """(N, 11, T, 2) LED metres from int16 hundredths of a foot (ball is agent 10)."""
+    if not path.is_file():
+        raise DataError(f"data file {path} not found" + (f": {NBA_LED_HINT}" if led else ""))
+    z = _load(path)
+    if "traj" not in z:
+        raise DataError(f"{path}: no 'traj' array")
+    traj = z["traj"]
+    _check_traj(path, traj, past_len + future_len, 11)
+    scale = float(z["scale_ft"]) if "scale_ft" in z else 0.01
+    traj = (traj.astype(np.float64) * scale / NBA_FT_PER_LED_M).astype(np.float32)
+    traj = traj.transpose(0, 2, 1, 3)
+    return {"past": traj[:, :, :past_len], "future": traj[:, :, past_len:]}

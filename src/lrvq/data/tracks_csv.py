@@ -1,0 +1,178 @@
+"""User tracks from a CSV file: ``frame, agent_id, x, y`` (optional ``scene``), header required.
+
+Every check reports the file, the 1-based line (the header is line 1) and the column, so a user
+can fix the file by hand. Windows follow the ETH/UCY rule on the frame grid: ``past_len +
+future_len`` frames ``frame_step`` apart, agents present in all of them, stride one step, one
+scene per (scene value, start frame).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .ethucy import cut_windows, gather
+from .paths import DataError
+
+VERSION = 1
+REQUIRED = ("frame", "agent_id", "x", "y")
+NAN_WORDS = {"nan", "-nan", "+nan", "na", "n/a", "null", "none"}
+
+
+def _read_text_table(path: Path) -> pd.DataFrame:
+    """All cells as stripped strings; row ``i`` is line ``i + 2`` (blank lines are kept as rows)."""
+    if not path.is_file():
+        raise DataError(f"tracks file {path} not found")
+    try:
+        df = pd.read_csv(
+            path, dtype=str, keep_default_na=False, skip_blank_lines=False, skipinitialspace=True
+        )
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{path}: line 1: empty file, expected a header {','.join(REQUIRED)}") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
+        raise DataError(f"{path}: cannot parse as CSV: {e}") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise DataError(
+            f"{path}: line 1: missing column(s) {', '.join(repr(c) for c in missing)} "
+            f"(header has {', '.join(repr(c) for c in df.columns)}; "
+            f"required: {', '.join(REQUIRED)}, optional: scene)"
+        )
+    df = df.fillna("").apply(lambda col: col.str.strip())
+    df.index = np.arange(len(df)) + 2  # line numbers
+    blank = (df == "").all(axis=1)
+    return df[~blank]
+
+
+def _numbers(df: pd.DataFrame, column: str) -> tuple[np.ndarray, list]:
+    """Column as float64 plus the (line, column, message) of its first bad cell, if any."""
+    text = df[column]
+    values = pd.to_numeric(text, errors="coerce").to_numpy(np.float64)
+    problems = []
+    bad = ~np.isfinite(values)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        cell, line = text.iloc[k], int(df.index[k])
+        if np.isinf(values[k]):
+            why = f"value {cell!r} is infinite"
+        elif cell.lower() in NAN_WORDS:
+            why = f"value {cell!r} is NaN"
+        elif cell == "":
+            why = "empty value, expected a number"
+        else:
+            why = f"value {cell!r} is not a number"
+        problems.append((line, column, why))
+    return values, problems
+
+
+def _fail(path: Path, problems: list) -> None:
+    """Raise for the earliest problem in file order."""
+    if problems:
+        line, column, why = min(problems, key=lambda p: (p[0], REQUIRED.index(p[1])))
+        raise DataError(f"{path}: line {line}, column {column!r}: {why}")
+
+
+def parse_tracks_csv(path: Path, frame_step: int | None = None) -> dict:
+    """Validated rows sorted by (scene, agent, frame), with labels, line numbers and frame step."""
+    path = Path(path)
+    df = _read_text_table(path)
+    if len(df) == 0:
+        raise DataError(f"{path}: no data rows after the header")
+    (frame, p1), (x, p2), (y, p3) = (_numbers(df, c) for c in ("frame", "x", "y"))
+    problems = p1 + p2 + p3
+    frac = np.isfinite(frame) & (frame != np.round(frame))
+    if frac.any():
+        k = int(np.flatnonzero(frac)[0])
+        problems.append((int(df.index[k]), "frame", f"frame {df['frame'].iloc[k]!r} is not an integer"))
+    empty_id = (df["agent_id"] == "").to_numpy()
+    if empty_id.any():
+        problems.append((int(df.index[np.flatnonzero(empty_id)[0]]), "agent_id", "empty agent_id"))
+    _fail(path, problems)
+
+    lines = df.index.to_numpy()
+    scene = df["scene"].to_numpy(str) if "scene" in df.columns else np.full(len(df), "", dtype=str)
+    agent_id = df["agent_id"].to_numpy(str)
+    frame = frame.astype(np.int64)
+    key_cols = ("scene, " if "scene" in df.columns else "") + "agent_id, frame"
+
+    later = pd.DataFrame({"s": scene, "a": agent_id, "f": frame}).duplicated().to_numpy()
+    if later.any():
+        k = int(np.flatnonzero(later)[0])  # rows are in file order: the earliest repeat
+        same = np.flatnonzero((scene == scene[k]) & (agent_id == agent_id[k]) & (frame == frame[k]))
+        raise DataError(
+            f"{path}: line {lines[k]}, columns {key_cols}: duplicate row for agent_id "
+            f"{str(agent_id[k])!r} at frame {frame[k]}" + (f" in scene {str(scene[k])!r}" if scene[k] else "")
+            + f" (first at line {lines[same[0]]})"
+        )
+
+    scene_code = pd.factorize(scene)[0]
+    agent_code = pd.MultiIndex.from_arrays([scene, agent_id]).factorize()[0]
+    order = np.lexsort((frame, agent_code))  # agent codes already separate scenes
+    rows = {
+        "scene_code": scene_code[order], "agent_code": agent_code[order], "frame": frame[order],
+        "xy": np.stack([x, y], 1)[order], "line": lines[order], "scene": scene[order],
+        "agent_id": agent_id[order],
+    }
+    same_agent = rows["agent_code"][1:] == rows["agent_code"][:-1]
+    gaps = np.diff(rows["frame"])[same_agent]
+    how = ""
+    if frame_step is None:
+        if gaps.size == 0:
+            raise DataError(f"{path}: cannot infer frame_step: no agent has two rows; pass frame_step")
+        frame_step = int(gaps.min())
+        where = rows["line"][1:][same_agent][np.argmin(gaps)]
+        how = f"; frame_step was inferred as the smallest gap in a track, at line {where}"
+    elif int(frame_step) != frame_step or frame_step <= 0:
+        raise DataError(f"{path}: frame_step must be a positive integer, got {frame_step!r}")
+    frame_step = int(frame_step)
+    off = np.flatnonzero(same_agent)[gaps % frame_step != 0] + 1
+    if off.size:
+        k = off[np.argmin(rows["line"][off])]
+        raise DataError(
+            f"{path}: line {rows['line'][k]}, column 'frame': frame {rows['frame'][k]} of agent_id "
+            f"{str(rows['agent_id'][k])!r} is not on the frame_step={frame_step} grid of that agent "
+            f"(its previous frame is {rows['frame'][k - 1]}){how}"
+        )
+    rows["frame_step"], rows["frame_step_note"] = frame_step, how
+    return rows
+
+
+def window_tracks_csv(
+    path: Path,
+    frame_step: int | None = None,
+    past_len: int = 8,
+    future_len: int = 12,
+    min_agents: int = 1,
+) -> dict[str, np.ndarray]:
+    """Flat windows plus metadata (scene label, start frame, agent id) as plain arrays."""
+    path = Path(path)
+    for name, v in (("past_len", past_len), ("future_len", future_len), ("min_agents", min_agents)):
+        if int(v) != v or v < 1:
+            raise DataError(f"{path}: {name} must be a positive integer, got {v!r}")
+    rows = parse_tracks_csv(path, frame_step)
+    step, length = rows["frame_step"], past_len + future_len
+    w = cut_windows(rows["scene_code"], rows["agent_code"], rows["frame"], length, (length - 1) * step, min_agents)
+    if len(w.counts) == 0:
+        code, f = rows["agent_code"], rows["frame"]
+        brk = np.ones(len(f), bool)
+        brk[1:] = (code[1:] != code[:-1]) | (np.diff(f) != step)
+        longest = int(np.bincount(np.cumsum(brk)).max())
+        raise DataError(
+            f"{path}: no window long enough: need {length} consecutive frames (past_len {past_len} + "
+            f"future_len {future_len}) at frame_step {step} for at least {min_agents} agent(s) at "
+            f"once; the longest track run is {longest} frames{rows['frame_step_note']}"
+        )
+    traj = gather(rows["xy"], w.rows, length)
+    first = np.cumsum(w.counts) - w.counts
+    return {
+        "past": traj[:, :past_len],
+        "future": traj[:, past_len:],
+        "counts": w.counts.astype(np.int64),
+        "scene": rows["scene"][w.rows[first]],
+        "start_frame": w.start_t.astype(np.int64),
+        "agent_id": rows["agent_id"][w.rows],
+        "frame_step": np.array(step, np.int64),
+    }

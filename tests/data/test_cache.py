@@ -1,0 +1,71 @@
+import os
+import time
+
+import numpy as np
+import pytest
+
+from lrvq.data import load_dataset
+from lrvq.data.cache import cached_arrays, entry_path
+from lrvq.data.paths import cache_dir
+
+
+def test_hit_skips_build_and_change_rebuilds(tmp_path):
+    src = tmp_path / "src.txt"
+    src.write_text("1")
+    calls = []
+
+    def build():
+        calls.append(1)
+        return {"a": np.arange(int(src.read_text()))}
+
+    first = cached_arrays("toy", "train", {"k": 1}, 1, [src], build)
+    second = cached_arrays("toy", "train", {"k": 1}, 1, [src], build)
+    assert len(calls) == 1 and np.array_equal(first["a"], second["a"])
+    src.write_text("22")  # size changes
+    assert len(cached_arrays("toy", "train", {"k": 1}, 1, [src], build)["a"]) == 22
+    os.utime(src, ns=(10**9, 10**9))  # mtime alone changes
+    cached_arrays("toy", "train", {"k": 1}, 1, [src], build)
+    assert len(calls) == 3
+    cached_arrays("toy", "train", {"k": 2}, 1, [src], build)  # other options: other entry
+    cached_arrays("toy", "train", {"k": 1}, 2, [src], build)  # other reader version
+    assert len(calls) == 5
+    assert not [p for p in cache_dir().iterdir() if p.suffix == ".tmp"]  # no temp files left
+
+
+def test_failed_build_writes_nothing(tmp_path):
+    src = tmp_path / "src.txt"
+    src.write_text("x")
+
+    def build():
+        raise ValueError("broken")
+
+    with pytest.raises(ValueError):
+        cached_arrays("toy", "test", {}, 1, [src], build)
+    assert not entry_path("toy", "test", {}, 1).exists()
+    assert not cache_dir().exists() or not os.listdir(cache_dir())
+
+
+def test_corrupt_entry_is_rebuilt(tmp_path):
+    src = tmp_path / "src.txt"
+    src.write_text("x")
+    path = entry_path("toy", "test", {}, 1)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not an npz")
+    assert cached_arrays("toy", "test", {}, 1, [src], lambda: {"a": np.ones(2)})["a"].sum() == 2
+
+
+def test_dataset_cache_identical_faster_and_invalidated(tmp_path, write_sdd):
+    path = write_sdd(tmp_path, "test", n_scenes=300)
+    t0 = time.perf_counter()
+    a = load_dataset("sdd", "test", data_dir=tmp_path)
+    t1 = time.perf_counter()
+    b = load_dataset("sdd", "test", data_dir=tmp_path)
+    t2 = time.perf_counter()
+    assert len(list(cache_dir().glob("sdd-test-*.npz"))) == 1
+    assert (t2 - t1) < (t1 - t0)
+    for x, y in ((a.scenes.past, b.scenes.past), (a.scenes.future, b.scenes.future),
+                 (a.scenes.agent_mask, b.scenes.agent_mask)):
+        assert x.equal(y)
+    write_sdd(tmp_path, "test", n_scenes=5)
+    os.utime(path, ns=(10**9, 10**9))
+    assert len(load_dataset("sdd", "test", data_dir=tmp_path)) == 5

@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+
+from lrvq.data import DataError, dataset_info, load_dataset
+from lrvq.data.ethucy import cut_windows, window_ethucy
+
+
+def write_tracks(path, tracks):
+    """tracks: {ped: (first_frame_index, n_frames)} on a 10-frame grid; x = frame index."""
+    lines = []
+    for ped, (first, n) in tracks.items():
+        for k in range(first, first + n):
+            lines.append((10 * k, float(ped), float(k), float(ped)))
+    lines.sort()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{f:.1f}\t{p:.1f}\t{x}\t{y}\n" for f, p, x, y in lines))
+    return path
+
+
+def test_social_gan_rule(tmp_path):
+    # ped 1: frames 0-24 (6 windows); ped 2: frames 3-22 (exactly 1 window, start 3); ped 3: 19 frames
+    f = write_tracks(tmp_path / "a.txt", {1: (0, 25), 2: (3, 20), 3: (0, 19)})
+    one = window_ethucy([f], min_agents=1)
+    assert one["counts"].tolist() == [1, 1, 1, 2, 1, 1]  # starts 0..5; start 3 has peds 1 and 2
+    two = window_ethucy([f], min_agents=2)
+    assert two["counts"].tolist() == [2]
+    assert np.array_equal(two["past"][:, 0, 0], [3.0, 3.0])  # both windows start at frame index 3
+    assert np.array_equal(two["past"][:, 0, 1], [1.0, 2.0])  # agents ordered by id
+    assert np.array_equal(two["future"][0, :, 0], np.arange(11, 23))
+
+
+def test_windows_use_distinct_frames_not_frame_numbers(tmp_path):
+    # a gap where nobody is annotated still counts as consecutive distinct frames
+    f = tmp_path / "gap.txt"
+    rows = [(fr, p) for fr in list(range(0, 100, 10)) + list(range(500, 600, 10)) for p in (1, 2)]
+    f.write_text("".join(f"{fr}\t{p}\t0\t0\n" for fr, p in rows))
+    assert window_ethucy([f])["counts"].tolist() == [2]
+
+
+def test_runs_never_cross_files(tmp_path):
+    a = write_tracks(tmp_path / "a.txt", {1: (0, 10), 2: (0, 10)})
+    b = write_tracks(tmp_path / "b.txt", {1: (10, 10), 2: (10, 10)})
+    assert len(window_ethucy([a, b])["counts"]) == 0
+
+
+def test_no_window_gives_an_empty_set(tmp_path):
+    write_tracks(tmp_path / "ethucy" / "zara1" / "test" / "x.txt", {1: (0, 5)})
+    s = load_dataset("ethucy:zara1", "test", data_dir=tmp_path)
+    assert len(s) == 0 and s.num_agents == 0
+
+
+def test_cut_windows_unsorted_groups():
+    group = np.array([0, 0, 0, 1, 1, 1])
+    agent = np.array([0, 0, 0, 0, 0, 0])
+    t = np.array([0, 1, 2, 3, 4, 5])
+    w = cut_windows(group, agent, t, 3, 2, 1)
+    assert w.rows.tolist() == [0, 3] and w.counts.tolist() == [1, 1]
+
+
+def test_folders_map_to_splits(tmp_path):
+    root = tmp_path / "ethucy" / "eth"
+    write_tracks(root / "train" / "x_train.txt", {1: (0, 22), 2: (0, 22)})  # 3 scenes
+    write_tracks(root / "val" / "x_val.txt", {1: (0, 21), 2: (0, 21)})  # 2 scenes
+    write_tracks(root / "test" / "x.txt", {1: (0, 20), 2: (0, 20), 3: (5, 20)})  # 1 scene with >= 2 peds
+    n = {s: len(load_dataset("ethucy:eth", s, data_dir=tmp_path)) for s in ("train", "fit", "val", "test")}
+    assert n == {"train": 3, "fit": 3, "val": 2, "test": 1}
+    assert len(load_dataset("ethucy:eth", "test", data_dir=tmp_path, min_agents=1)) == 2  # starts 0 and 5
+    assert dataset_info("ethucy:eth").name == "ethucy:eth"
+    with pytest.raises(DataError, match=r"no ETH/UCY files found in .*hotel/test"):
+        load_dataset("ethucy:hotel", "test", data_dir=tmp_path)
+
+
+README = {  # folder: (train, val, test >= 2, test >= 1) pedestrian-windows
+    "eth": (29809, 5349, 181, 364),
+    "hotel": (29152, 5136, 1053, 1197),
+    "univ": (9231, 2708, 24334, 24334),
+    "zara1": (28010, 5118, 2253, 2356),
+    "zara2": (25507, 4173, 5833, 5910),
+}
+
+
+@pytest.mark.parametrize("scene", sorted(README))
+def test_real_counts(real_data, scene):
+    if not (real_data / "ethucy" / scene).is_dir():
+        pytest.skip("ETH/UCY absent")
+    got = tuple(load_dataset(f"ethucy:{scene}", s).num_agents for s in ("train", "val", "test"))
+    got += (load_dataset(f"ethucy:{scene}", "test", min_agents=1).num_agents,)
+    assert got == README[scene]
+
+
+def test_real_eth_constant_velocity(real_data):
+    if not (real_data / "ethucy" / "eth").is_dir():
+        pytest.skip("ETH/UCY absent")
+    import torch
+
+    b = load_dataset("ethucy:eth", "test").scenes
+    p, f = b.past[b.agent_mask].double(), b.future[b.agent_mask].double()
+    k = torch.arange(1, 13, dtype=torch.float64)[None, :, None]
+    err = (p[:, -1:] + k * (p[:, -1:] - p[:, -2:-1]) - f).norm(dim=-1)
+    assert round(err.mean().item(), 3) == 0.995 and round(err[:, -1].mean().item(), 3) == 2.234
