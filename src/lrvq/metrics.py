@@ -1,0 +1,141 @@
+"""Best-of-K displacement metrics, per agent and per scene ("joint"), at several horizons.
+
+Shapes: predictions ``(B, A, K, T, 2)``, truth ``(B, A, T, 2)``, ``agent_mask (B, A)``; errors
+are in the dataset's unit (``DatasetInfo.unit``). A horizon of ``h`` steps uses future steps
+``1..h`` (ADE@h: mean L2 over those steps; FDE@h: L2 at step ``h``).
+
+Exactly how each number is formed:
+
+* ``ade`` (minADE_K): for every real agent, the smallest ADE@h over its K samples. Averaged over
+  **all real agents of all scenes** (not over scenes first).
+* ``fde`` (minFDE_K): for every real agent, the smallest FDE@h over its K samples, the minimum
+  taken **independently** of the ADE minimum (the best-FDE sample may differ from the best-ADE
+  sample; this is the field's standard). Averaged over all real agents.
+* ``joint_ade`` (scene-level minADE_K): for every scene, the one sample index ``k`` with the
+  smallest mean ADE@h over the scene's real agents is chosen; each agent then contributes its
+  ADE@h under that ``k``. Averaged over **all real agents** (so a scene counts in proportion to
+  its agent count, and with one agent per scene ``joint_ade == ade``).
+* ``joint_fde``: the same with FDE@h (its own scene-level choice of ``k``).
+
+Padded agents (``agent_mask == False``) are excluded everywhere, whatever values they hold.
+Sums and counts are kept in float64 so that :class:`MetricAccumulator` gives the same numbers
+however a split is cut into batches.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from lrvq.data.batch import DatasetInfo, SceneBatch
+
+METRIC_NAMES = ("ade", "fde", "joint_ade", "joint_fde")
+
+PROTOCOL = (
+    "best-of-K; ade/fde: min over K per agent (ADE and FDE minima taken independently), "
+    "averaged over all real agents; joint_ade/joint_fde: one sample per scene minimising the "
+    "scene's mean ADE (resp. FDE), errors averaged over all real agents; "
+    "horizon h: ADE over steps 1..h, FDE at step h"
+)
+
+
+def horizon_key(seconds: float) -> str:
+    """Key used for a horizon in result dicts, e.g. 4.8 -> "4.8", 1 -> "1.0"."""
+    return str(round(float(seconds), 1))
+
+
+def _check(pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor) -> torch.Tensor:
+    if pred.dim() == 4:  # a single deterministic prediction per agent
+        pred = pred.unsqueeze(2)
+    if pred.dim() != 5 or pred.shape[-1] != 2:
+        raise ValueError(f"predictions must be (B, A, K, T, 2), got {tuple(pred.shape)}")
+    B, A, _, T, _ = pred.shape
+    if truth.shape != (B, A, T, 2) or agent_mask.shape != (B, A):
+        raise ValueError(
+            f"predictions {tuple(pred.shape)} do not match truth {tuple(truth.shape)} "
+            f"and mask {tuple(agent_mask.shape)}"
+        )
+    return pred
+
+
+def _distances(pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor) -> torch.Tensor:
+    """L2 error of every sample at every step, (B, A, K, T), exactly zero on padded agents."""
+    pred = _check(pred, truth, agent_mask)
+    dist = torch.linalg.vector_norm(pred - truth[:, :, None], dim=-1)
+    # Padding may hold anything (even inf/NaN): zero it before any reduction touches it.
+    return torch.where(agent_mask.bool()[:, :, None, None], dist, torch.zeros((), dtype=dist.dtype))
+
+
+def _errors(dist: torch.Tensor, agent_mask: torch.Tensor, steps: int) -> dict[str, torch.Tensor]:
+    if not 1 <= steps <= dist.shape[-1]:
+        raise ValueError(f"horizon of {steps} steps is outside the {dist.shape[-1]}-step future")
+    per_sample = {"ade": dist[..., :steps].mean(-1), "fde": dist[..., steps - 1]}  # (B, A, K)
+    n = agent_mask.sum(1).clamp(min=1).to(dist.dtype)  # (B,)
+    out = {}
+    for name, err in per_sample.items():
+        out[name] = err.min(dim=2).values
+        scene_mean = err.sum(1) / n[:, None]  # (B, K); padded rows are zero
+        best = scene_mean.argmin(dim=1)  # (B,)
+        out[f"joint_{name}"] = err.gather(2, best[:, None, None].expand(-1, err.shape[1], 1))[..., 0]
+    return out
+
+
+def agent_errors(
+    pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor, steps: int
+) -> dict[str, torch.Tensor]:
+    """Per-agent errors at a horizon of ``steps``: a dict of (B, A) tensors, zero on padding.
+
+    Keys are :data:`METRIC_NAMES`; entry ``[b, a]`` is agent ``a``'s error in scene ``b``
+    (for the joint metrics, under its scene's chosen sample). Useful for per-scene analysis.
+    """
+    return _errors(_distances(pred, truth, agent_mask), agent_mask, steps)
+
+
+class MetricAccumulator:
+    """Sums errors over batches; :meth:`compute` returns the averages described above.
+
+    >>> acc = MetricAccumulator(info)
+    >>> for batch in sceneset.batches(256):
+    ...     acc.update(model.predict(batch, k=20), batch)
+    >>> acc.compute()["4.8"]["ade"]
+    """
+
+    def __init__(self, info: DatasetInfo, horizons: tuple[float, ...] | None = None) -> None:
+        self.info = info
+        self.horizons = tuple(horizons if horizons is not None else info.horizons)
+        self.steps = {horizon_key(h): info.horizon_steps(h) for h in self.horizons}
+        self.reset()
+
+    def reset(self) -> None:
+        self.sums = {key: torch.zeros(len(METRIC_NAMES), dtype=torch.float64) for key in self.steps}
+        self.num_agents = 0
+        self.num_scenes = 0
+
+    def update(self, pred: torch.Tensor, batch: SceneBatch) -> None:
+        """Add one batch of predictions ``(B, A, K, T, 2)`` for ``batch``."""
+        self.update_tensors(pred, batch.future, batch.agent_mask)
+
+    def update_tensors(
+        self, pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor
+    ) -> None:
+        dist = _distances(pred, truth, agent_mask)
+        for key, steps in self.steps.items():
+            errs = _errors(dist, agent_mask, steps)
+            totals = torch.stack([errs[m].double().sum() for m in METRIC_NAMES])
+            self.sums[key] += totals.cpu()
+        self.num_agents += int(agent_mask.sum())
+        self.num_scenes += int(agent_mask.any(dim=1).sum())
+
+    def compute(self) -> dict[str, dict[str, float]]:
+        """``{horizon key: {ade, fde, joint_ade, joint_fde}}``; NaN if no agent was seen."""
+        n = self.num_agents
+        return {
+            key: {m: (float(s[i]) / n if n else float("nan")) for i, m in enumerate(METRIC_NAMES)}
+            for key, s in self.sums.items()
+        }
+
+
+def compute_metrics(pred: torch.Tensor, batch: SceneBatch) -> dict[str, dict[str, float]]:
+    """Metrics of one batch (shortcut for a one-update :class:`MetricAccumulator`)."""
+    acc = MetricAccumulator(batch.info)
+    acc.update(pred, batch)
+    return acc.compute()

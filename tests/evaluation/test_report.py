@@ -1,0 +1,61 @@
+import json
+
+import numpy as np
+import pytest
+
+from lrvq.data.batch import DatasetInfo, SceneSet, pack_scenes
+from lrvq.evaluation.baselines import ConstantVelocity, SampledConstantVelocity
+from lrvq.evaluation.report import evaluate_predictor, format_table, read_json, write_json
+
+INFO = DatasetInfo("toy", 0.2, "m", 4, 10, (1.0, 2.0))
+
+
+def _set(counts=(2, 3, 1, 2, 4), seed=0):
+    rng = np.random.default_rng(seed)
+    traj = [np.cumsum(rng.normal(0, 1, (n, 14, 2)), 1).astype(np.float32) for n in counts]
+    return SceneSet(pack_scenes([t[:, :4] for t in traj], [t[:, 4:] for t in traj], INFO), "test")
+
+
+def test_results_keys_and_batching_invariance():
+    s = _set()
+    r1 = evaluate_predictor(ConstantVelocity(), s, 1, dataset="toy", batch_size=2, progress=False)
+    r2 = evaluate_predictor(ConstantVelocity(), s, 1, dataset="toy", batch_size=64, progress=False)
+    assert set(r1) >= {"dataset", "split", "method", "k", "num_scenes", "num_agents", "unit",
+                       "horizons", "extra"}
+    assert (r1["dataset"], r1["split"], r1["method"], r1["k"]) == ("toy", "test", "cv", 1)
+    assert (r1["num_scenes"], r1["num_agents"], r1["unit"]) == (5, 12, "m")
+    assert list(r1["horizons"]) == ["1.0", "2.0"]
+    assert set(r1["horizons"]["2.0"]) == {"ade", "fde", "joint_ade", "joint_fde"}
+    for h in r1["horizons"]:
+        for m, v in r1["horizons"][h].items():
+            assert v == pytest.approx(r2["horizons"][h][m])
+    assert "protocol" in r1["extra"]
+
+
+def test_sampled_evaluation_is_seeded():
+    s = _set()
+    model = SampledConstantVelocity(0.3, 0.3)
+    a = evaluate_predictor(model, s, 20, seed=5, progress=False)
+    b = evaluate_predictor(model, s, 20, seed=5, progress=False)
+    assert a["horizons"] == b["horizons"] and a["k"] == 20
+    assert a["horizons"]["2.0"]["joint_ade"] >= a["horizons"]["2.0"]["ade"]
+
+
+def test_format_table_and_atomic_json(tmp_path):
+    s = _set()
+    cv = evaluate_predictor(ConstantVelocity(), s, 1, progress=False)
+    scv = evaluate_predictor(SampledConstantVelocity(0.3, 0.3), s, 20, progress=False)
+    text = format_table([cv, scv])
+    lines = text.splitlines()
+    assert "1.0 s" in lines[1] and "2.0 s" in lines[1]
+    h = cv["horizons"]["2.0"]
+    assert f"{h['ade']:.2f}/{h['fde']:.2f}" in text
+    assert f"{h['joint_ade']:.2f}/{h['joint_fde']:.2f}" in text
+    assert any(line.startswith("cv-sampled (K=20) joint") for line in lines)
+    assert len(lines) == 3 + 4  # title, header, rule, 2 methods x (per-agent, joint)
+
+    path = write_json(cv, tmp_path / "sub" / "r.json")
+    assert read_json(path) == json.loads(json.dumps(cv))
+    write_json(scv, path)  # overwrite in place
+    assert read_json(path)["method"] == "cv-sampled"
+    assert [p.name for p in path.parent.iterdir()] == ["r.json"]  # no temp file left

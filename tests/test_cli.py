@@ -1,0 +1,129 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import lrvq.data
+from lrvq import cli
+from lrvq.data.batch import DatasetInfo, SceneSet, pack_scenes
+from lrvq.data.paths import DataError
+
+INFO = DatasetInfo("toy", 0.4, "px", 8, 12, (4.8,))
+
+
+def _fake_loader(calls):
+    """Stand-in for lrvq.data.load_dataset: small synthetic splits, recording what was asked."""
+
+    def load_dataset(spec, split, data_dir=None, val_fraction=0.1, split_seed=0, **_):
+        calls.append(split)
+        if spec == "missing":
+            raise DataError("data file /nowhere/x.csv not found")
+        rng = np.random.default_rng({"fit": 0, "train": 0, "val": 1, "test": 2}[split])
+        traj = [np.cumsum(rng.normal(0, 1, (n, 20, 2)), 1).astype(np.float32)
+                for n in (1, 3, 2, 2)]
+        return SceneSet(pack_scenes([t[:, :8] for t in traj], [t[:, 8:] for t in traj], INFO),
+                        split)
+
+    return load_dataset
+
+
+@pytest.fixture
+def fake_data(monkeypatch):
+    calls = []
+    monkeypatch.setattr(lrvq.data, "load_dataset", _fake_loader(calls), raising=False)
+    return calls
+
+
+def test_evaluate_cv_end_to_end(fake_data, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    rc = cli.main(["evaluate", "--dataset", "toy", "--method", "cv", "--k", "20",
+                   "--output", str(out), "--no-progress"])
+    assert rc == 0
+    r = json.loads(out.read_text())
+    assert r["k"] == 1 and r["method"] == "cv" and r["split"] == "test"
+    assert r["num_agents"] == 8 and r["num_scenes"] == 4
+    assert set(r["horizons"]["4.8"]) == {"ade", "fde", "joint_ade", "joint_fde"}
+    text = capsys.readouterr().out
+    assert "4.8 s" in text and f"{r['horizons']['4.8']['ade']:.2f}/" in text
+    assert fake_data == ["test"]
+
+
+def test_evaluate_cv_sampled_fits_on_fit_split(fake_data, tmp_path):
+    out = tmp_path / "r.json"
+    assert cli.main(["evaluate", "-d", "toy", "-m", "cv-sampled", "--k", "5", "-o", str(out),
+                     "--seed", "1", "--no-progress"]) == 0
+    r = json.loads(out.read_text())
+    assert r["k"] == 5 and fake_data == ["fit", "test"]
+    assert r["extra"]["params"]["sigma_speed"] > 0 and r["extra"]["params"]["fit_split"] == "fit"
+
+
+def test_data_errors_are_one_line_exit_2(fake_data, capsys):
+    assert cli.main(["evaluate", "--dataset", "missing", "--method", "cv"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "lrvq: error: data file /nowhere/x.csv not found"
+
+
+def test_bad_arguments_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["evaluate", "--dataset", "sdd", "--method", "nope"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "invalid choice" in err
+    assert cli.main([]) == 2
+
+
+LRVQ_EXE = Path(sys.executable).with_name("lrvq")
+
+
+@pytest.mark.skipif(not LRVQ_EXE.exists(), reason="console script not installed")
+def test_console_script_bad_args():
+    p = subprocess.run([str(LRVQ_EXE), "evaluate", "--dataset", "sdd", "--method", "nope"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in p.stderr
+
+
+def test_sdd_cv_matches_plain_numpy(tmp_path):
+    """Done-when check: the CLI's CV numbers on SDD test equal a plain pandas/numpy computation."""
+    if not hasattr(lrvq.data, "load_dataset"):
+        pytest.skip("data layer (lrvq.data.load_dataset) not available")
+    try:
+        data_dir = lrvq.data.resolve_data_dir()
+    except DataError:
+        pytest.skip("no data folder")
+    csv = data_dir / "sdd" / "test_trajnet.csv"
+    if not csv.is_file():
+        pytest.skip(f"{csv} missing")
+
+    df = pd.read_csv(csv).sort_values(["metaId", "frame"])
+    xy = df[["x", "y"]].to_numpy(np.float64).reshape(-1, 20, 2)
+    assert xy.shape == (2829, 20, 2)
+    vel = xy[:, 7] - xy[:, 6]
+    pred = xy[:, 7, None] + np.arange(1, 13)[None, :, None] * vel[:, None]
+    dist = np.linalg.norm(pred - xy[:, 8:], axis=-1)
+    ade, fde = dist.mean(1).mean(), dist[:, -1].mean()
+
+    out = tmp_path / "sdd_cv.json"
+    rc = cli.main(["evaluate", "--dataset", "sdd", "--method", "cv", "--data-dir", str(data_dir),
+                   "--output", str(out), "--no-progress"])
+    assert rc == 0
+    r = json.loads(out.read_text())
+    assert r["num_agents"] == 2829 and r["k"] == 1 and r["unit"] == "px"
+    got = r["horizons"]["4.8"]
+    assert got["ade"] == pytest.approx(ade, abs=1e-3)
+    assert got["fde"] == pytest.approx(fde, abs=1e-3)
+    assert (round(got["ade"], 2), round(got["fde"], 2)) == (19.74, 40.05)
+
+
+def test_data_info_prints_describe(fake_data, capsys):
+    assert cli.main(["data", "info", "toy", "--split", "test"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("toy / test") and "8" in text
+    assert fake_data == ["test"]
+    assert cli.main(["data", "info", "missing"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.startswith("lrvq: error: data file")

@@ -1,0 +1,111 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lrvq.data.batch import DatasetInfo, SceneBatch
+from lrvq.metrics import MetricAccumulator, agent_errors, compute_metrics, horizon_key
+
+INFO = DatasetInfo("toy", step_seconds=1.0, unit="m", past_len=2, future_len=2,
+                   horizons=(1.0, 2.0))
+
+
+def _hand_case():
+    """Two scenes: scene 0 has agents 0 and 1, scene 1 has one agent and one padded slot.
+
+    Predictions are truth + (e, 0) with per-step errors e chosen by hand, (agent, sample):
+      scene 0 agent 0: s0 (0, 2) -> ADE 1, FDE 2 ; s1 (1.5, 1.5) -> ADE 1.5, FDE 1.5
+      scene 0 agent 1: s0 (3, 3) -> ADE 3, FDE 3 ; s1 (1, 1)     -> ADE 1,   FDE 1
+      scene 1 agent 0: s0 (2, 2) -> ADE 2, FDE 2 ; s1 (4, 4)     -> ADE 4,   FDE 4
+      scene 1 padding: huge values and NaN, must be ignored.
+    """
+    g = torch.Generator().manual_seed(0)
+    truth = torch.randn(2, 2, 2, 2, generator=g) * 10
+    err = torch.tensor([
+        [[[0, 2], [1.5, 1.5]], [[3, 3], [1, 1]]],
+        [[[2, 2], [4, 4]], [[0, 0], [0, 0]]],
+    ])  # (B, A, K, T)
+    pred = truth[:, :, None].repeat(1, 1, 2, 1, 1)
+    pred[..., 0] += err
+    pred[1, 1] = 1e9
+    pred[1, 1, 0, 0, 0] = float("nan")
+    truth = truth.clone()
+    truth[1, 1] = -1e9
+    mask = torch.tensor([[True, True], [True, False]])
+    batch = SceneBatch(torch.zeros(2, 2, 2, 2), truth, mask, INFO)
+    return pred, batch
+
+
+def test_hand_computed_per_agent_and_joint():
+    pred, batch = _hand_case()
+    out = compute_metrics(pred, batch)
+    # Full horizon (2 steps). Per-agent: min ADE per agent 1, 1, 2; min FDE (independent of the
+    # ADE choice) 1.5, 1, 2.
+    assert out["2.0"]["ade"] == pytest.approx((1 + 1 + 2) / 3)
+    assert out["2.0"]["fde"] == pytest.approx((1.5 + 1 + 2) / 3)
+    # Joint, scene 0: mean ADE per sample k0 (1+3)/2=2, k1 (1.5+1)/2=1.25 -> k1, errors 1.5, 1.
+    # Scene 1: k0. Averaged over the 3 agents (not over the 2 scenes).
+    assert out["2.0"]["joint_ade"] == pytest.approx((1.5 + 1 + 2) / 3)
+    # Joint FDE, scene 0: k0 (2+3)/2=2.5, k1 (1.5+1)/2=1.25 -> k1, errors 1.5, 1.
+    assert out["2.0"]["joint_fde"] == pytest.approx((1.5 + 1 + 2) / 3)
+    # Horizon 1 step: errors at step 1 are s0 (0, 3 | 2), s1 (1.5, 1 | 4).
+    assert out["1.0"]["ade"] == pytest.approx((0 + 1 + 2) / 3)
+    assert out["1.0"]["fde"] == pytest.approx((0 + 1 + 2) / 3)
+    # Joint at step 1, scene 0: k0 (0+3)/2=1.5, k1 (1.5+1)/2=1.25 -> k1.
+    assert out["1.0"]["joint_ade"] == pytest.approx((1.5 + 1 + 2) / 3)
+    assert all(math.isfinite(v) for h in out.values() for v in h.values())
+
+
+def test_per_agent_errors_zero_on_padding_and_differ_from_joint():
+    pred, batch = _hand_case()
+    e = agent_errors(pred, batch.future, batch.agent_mask, steps=2)
+    assert torch.allclose(e["ade"], torch.tensor([[1.0, 1.0], [2.0, 0.0]]))
+    assert torch.allclose(e["joint_ade"], torch.tensor([[1.5, 1.0], [2.0, 0.0]]))
+    assert torch.allclose(e["fde"], torch.tensor([[1.5, 1.0], [2.0, 0.0]]))
+
+
+def test_accumulating_two_batches_equals_one():
+    pred, batch = _hand_case()
+    whole = compute_metrics(pred, batch)
+    acc = MetricAccumulator(INFO)
+    for i in (0, 1):
+        sub = batch.select(torch.tensor([i]))
+        acc.update(pred[i : i + 1, : sub.agent_mask.shape[1]], sub)
+    assert acc.num_agents == 3 and acc.num_scenes == 2
+    parts = acc.compute()
+    for h in whole:
+        for m in whole[h]:
+            assert parts[h][m] == pytest.approx(whole[h][m])
+
+
+def test_one_agent_per_scene_joint_equals_per_agent():
+    g = torch.Generator().manual_seed(1)
+    info = DatasetInfo("toy", 0.4, "px", 8, 12, (4.8,))
+    truth = torch.randn(5, 1, 12, 2, generator=g)
+    pred = torch.randn(5, 1, 6, 12, 2, generator=g)
+    batch = SceneBatch(torch.zeros(5, 1, 8, 2), truth, torch.ones(5, 1, dtype=torch.bool), info)
+    out = compute_metrics(pred, batch)["4.8"]
+    assert out["joint_ade"] == pytest.approx(out["ade"])
+    assert out["joint_fde"] == pytest.approx(out["fde"])
+    # and an independent numpy computation of the per-agent numbers
+    d = np.linalg.norm(pred.numpy() - truth.numpy()[:, :, None], axis=-1)
+    assert out["ade"] == pytest.approx(d.mean(-1).min(-1).mean(), rel=1e-6)
+    assert out["fde"] == pytest.approx(d[..., -1].min(-1).mean(), rel=1e-6)
+
+
+def test_horizon_keys_and_bad_shapes():
+    assert horizon_key(4.8) == "4.8" and horizon_key(1) == "1.0" and horizon_key(3.2) == "3.2"
+    info = DatasetInfo("nba", 0.2, "m", 10, 20, (1.0, 2.0, 3.0, 4.0))
+    acc = MetricAccumulator(info)
+    assert acc.steps == {"1.0": 5, "2.0": 10, "3.0": 15, "4.0": 20}
+    with pytest.raises(ValueError):
+        MetricAccumulator(info, horizons=(5.0,))
+    with pytest.raises(ValueError):
+        agent_errors(torch.zeros(1, 2, 3, 20, 2), torch.zeros(1, 3, 20, 2),
+                     torch.ones(1, 2, dtype=torch.bool), 5)
+
+
+def test_empty_accumulator_gives_nan():
+    out = MetricAccumulator(INFO).compute()
+    assert math.isnan(out["2.0"]["ade"])
