@@ -1,0 +1,155 @@
+"""Reduce N sampled futures per agent to K predictions (the paper's k-means "guesses" step).
+
+All k-means problems (every agent of every scene) are solved at once: the only Python loops
+run over Lloyd iterations and over the K sequential picks of k-means++, each batched over the
+P problems. The original code ran one problem at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+
+
+def _sq_dist(x: torch.Tensor, c: torch.Tensor, x_sq: torch.Tensor | None = None) -> torch.Tensor:
+    """Squared distances ``(P, N, K)`` via ``|x|^2 - 2 x.c + |c|^2`` (one batched matmul)."""
+    if x_sq is None:
+        x_sq = (x * x).sum(-1, keepdim=True)
+    c_sq = (c * c).sum(-1).unsqueeze(1)  # (P, 1, K)
+    d = torch.baddbmm(x_sq + c_sq, x, c.transpose(1, 2), beta=1.0, alpha=-2.0)
+    return d.clamp_min_(0.0)
+
+
+def _assign(x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """Nearest centre per point: argmin of ``|c|^2 - 2 x.c`` (``|x|^2`` does not change it)."""
+    score = torch.baddbmm((c * c).sum(-1).unsqueeze(1), x, c.transpose(1, 2), alpha=-2.0)
+    return score.min(-1).indices  # min() is faster than argmin() on a short last axis
+
+
+def kmeans_plusplus(
+    x: torch.Tensor,
+    k: int,
+    generator: torch.Generator | None = None,
+    local_trials: int | None = None,
+) -> torch.Tensor:
+    """Seeded k-means++ initial centres ``(P, k, F)`` for ``x`` of shape ``(P, N, F)``.
+
+    D^2 sampling with ``torch.multinomial``; ``local_trials > 1`` is the greedy variant of
+    scikit-learn (draw that many candidates, keep the one that lowers the potential most;
+    ``None`` uses sklearn's default ``2 + int(log k)``).
+    """
+    P, N, Fdim = x.shape
+    device = x.device
+    L = 2 + int(math.log(k)) if local_trials is None else max(1, int(local_trials))
+    x_sq = (x * x).sum(-1)  # (P, N)
+    batch = torch.arange(P, device=device)
+    first = torch.randint(0, N, (P,), generator=generator, device=device)
+    centres = torch.empty(P, k, Fdim, dtype=x.dtype, device=device)
+    centres[:, 0] = x[batch, first]
+    d2 = _sq_dist(x, centres[:, :1], x_sq.unsqueeze(-1)).squeeze(-1)  # (P, N)
+    for j in range(1, k):
+        probs = d2
+        degenerate = probs.sum(-1, keepdim=True) <= 0  # all points already on a centre
+        if bool(degenerate.any()):
+            probs = torch.where(degenerate, torch.ones_like(probs), probs)
+        cand = torch.multinomial(probs, L, replacement=True, generator=generator)  # (P, L)
+        cand_x = x[batch.unsqueeze(1), cand]  # (P, L, F)
+        d_cand = _sq_dist(x, cand_x, x_sq.unsqueeze(-1))  # (P, N, L)
+        new_d2 = torch.minimum(d2.unsqueeze(-1), d_cand)  # (P, N, L)
+        best = new_d2.sum(1).argmin(-1) if L > 1 else torch.zeros(P, dtype=torch.long, device=device)
+        centres[:, j] = cand_x[batch, best]
+        d2 = new_d2[batch, :, best]
+    return centres
+
+
+def kmeans(
+    x: torch.Tensor,
+    k: int,
+    iters: int = 20,
+    generator: torch.Generator | None = None,
+    init: torch.Tensor | None = None,
+    local_trials: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Batched Lloyd k-means on ``P`` independent problems.
+
+    Args:
+        x: ``(P, N, F)`` points (e.g. ``F = T * 2`` flattened trajectories).
+        k: clusters per problem (``k <= N``).
+        iters: fixed cap on Lloyd iterations; stops early once no label changes anywhere.
+        generator: seeds the k-means++ initialisation (must live on ``x.device``).
+        init: optional ``(P, k, F)`` initial centres (skips k-means++).
+        local_trials: k-means++ candidates per pick, see :func:`kmeans_plusplus`.
+
+    Returns:
+        ``centroids (P, k, F)`` and ``labels (P, N)``, the labels being the nearest centroid
+        of each point for the returned centroids. An empty cluster keeps its previous centre
+        (with k-means++ seeding this is rare: every centre starts on a data point).
+    """
+    if x.dim() != 3:
+        raise ValueError(f"x must be (P, N, F), got {tuple(x.shape)}")
+    P, N, Fdim = x.shape
+    if not 1 <= k <= N:
+        raise ValueError(f"need 1 <= k <= N, got k={k}, N={N}")
+    work = x if x.dtype in (torch.float32, torch.float64) else x.float()
+    c = kmeans_plusplus(work, k, generator, local_trials) if init is None else init.to(work).clone()
+    # A ones column makes one scatter_add_ give both the sums and the counts.
+    aug = torch.cat([work, torch.ones_like(work[..., :1])], dim=-1)  # (P, N, F+1)
+    acc = torch.empty(P, k, Fdim + 1, dtype=work.dtype, device=work.device)
+    labels = _assign(work, c)
+    for _ in range(iters):
+        acc.zero_().scatter_add_(1, labels.unsqueeze(-1).expand(-1, -1, Fdim + 1), aug)
+        counts = acc[..., Fdim:]
+        c = torch.where(counts > 0, acc[..., :Fdim] / counts.clamp_min(1.0), c)
+        new_labels = _assign(work, c)
+        if torch.equal(new_labels, labels):
+            break
+        labels = new_labels
+    return c.to(x.dtype), labels
+
+
+def inertia(x: torch.Tensor, centroids: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Sum of squared distances to the assigned centroid, per problem: ``(P,)``."""
+    assigned = torch.gather(centroids, 1, labels.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
+    return ((x - assigned) ** 2).sum(dim=(1, 2))
+
+
+def uniform_indices(p: int, n: int, k: int, generator: torch.Generator | None = None,
+                    device: torch.device | str | None = None) -> torch.Tensor:
+    """``(p, k)`` distinct random indices in ``[0, n)`` per row (argsort of random keys)."""
+    keys = torch.rand(p, n, generator=generator, device=device)
+    return keys.argsort(dim=-1)[:, :k]
+
+
+def select(
+    samples: torch.Tensor,
+    k: int,
+    method: Literal["kmeans", "uniform", "none"] = "kmeans",
+    generator: torch.Generator | None = None,
+    iters: int = 20,
+) -> torch.Tensor:
+    """Turn ``(B, A, N, T, 2)`` sampled futures into ``(B, A, K, T, 2)`` predictions.
+
+    ``kmeans``: the K centroids of each agent's N futures (the paper's choice);
+    ``uniform``: K distinct futures drawn at random (the paper's baseline);
+    ``none``: requires ``N == K`` and returns ``samples`` unchanged.
+    """
+    if samples.dim() != 5:
+        raise ValueError(f"samples must be (B, A, N, T, 2), got {tuple(samples.shape)}")
+    B, A, N, T, D = samples.shape
+    if method == "none":
+        if N != k:
+            raise ValueError(f"method 'none' needs N == K, got N={N}, K={k}")
+        return samples
+    if k > N:
+        raise ValueError(f"cannot select K={k} of N={N} samples")
+    flat = samples.reshape(B * A, N, T * D)
+    if method == "kmeans":
+        cent, _ = kmeans(flat, k, iters=iters, generator=generator)
+        return cent.reshape(B, A, k, T, D)
+    if method == "uniform":
+        idx = uniform_indices(B * A, N, k, generator, samples.device)
+        out = torch.gather(flat, 1, idx.unsqueeze(-1).expand(-1, -1, T * D))
+        return out.reshape(B, A, k, T, D)
+    raise ValueError(f"unknown method {method!r} (kmeans | uniform | none)")
