@@ -1,0 +1,286 @@
+"""Stage 1 of LRVQ: a VQ-VAE over future trajectories, conditioned on the scene's past.
+
+Normalisation: every agent is shifted so that its last observed position is the origin and
+divided by ``scale``. Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
+per network, see :mod:`lrvq.models.blocks`):
+
+* context encoder ``E_ctx``: Linear embedding of (relative position, velocity) of the past,
+  learned temporal encoding, social-temporal blocks, LayerNorm -> ``h_ctx`` (B, A, Tp, d);
+* posterior encoder ``E``: the same embedding of the future, then per layer a social-temporal
+  block and a cross-attention block from the future tokens to the agent's ``h_ctx``, LayerNorm,
+  Linear to ``D_r`` -> ``z`` (B, A, T, D_r);
+* codebook (static | full_rank | low_rank) -> ``e_c`` (B, A, C, D_r); nearest-codeword
+  quantisation with the straight-through estimator;
+* decoder ``G``: Linear D_r -> d, learned temporal encoding, per layer a social-temporal block
+  and (``decoder_context``, default on) a cross-attention block to the agent's ``h_ctx`` (the
+  decoder then knows the past, which helps reconstruction), LayerNorm, Linear head to 2-D
+  offsets from the last observed position in normalised units; outputs are scaled back and
+  shifted to absolute coordinates.
+
+Loss: ``recon_loss + emb_loss + beta * commit_loss``, recon_loss the MSE in normalised units
+over real agents.
+
+Internally everything runs on the packed real agents (see ``AgentLayout``); the public methods
+take and return the padded (B, A, ...) layout, padded agents getting zeros (or the last observed
+position, for trajectories).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .blocks import (
+    AgentLayout,
+    CrossAttentionBlock,
+    SocialTemporalBlock,
+    TemporalEncoding,
+    as_layout,
+)
+from .codebooks import build_codebook, codebook_usage, quantize
+
+__all__ = ["VQVAE", "trajectory_features"]
+
+
+def trajectory_features(rel: Tensor, start: Tensor | None = None) -> Tensor:
+    """(n, T, 2) normalised positions -> (n, T, 4) [position, velocity].
+
+    The first velocity is taken from ``start`` (n, 1, 2) (e.g. the origin for a future that
+    continues from the last observed position), or zero when ``start`` is None.
+    """
+    prev = torch.cat([rel[:, :1] if start is None else start, rel[:, :-1]], dim=1)
+    return torch.cat([rel, rel - prev], dim=-1)
+
+
+def _unpack_inputs(batch_or_tensors: Any) -> tuple[Tensor, Tensor, Tensor]:
+    if hasattr(batch_or_tensors, "past") and hasattr(batch_or_tensors, "agent_mask"):
+        return batch_or_tensors.past, batch_or_tensors.future, batch_or_tensors.agent_mask
+    if isinstance(batch_or_tensors, dict):
+        return (
+            batch_or_tensors["past"],
+            batch_or_tensors["future"],
+            batch_or_tensors["agent_mask"],
+        )
+    past, future, agent_mask = batch_or_tensors
+    return past, future, agent_mask
+
+
+class VQVAE(nn.Module):
+    """The LRVQ VQ-VAE. ``VQVAE(cfg, past_len, future_len, scale)``.
+
+    ``scale``: coordinate scale; ``cfg.scale`` wins when set, else this argument (the
+    DatasetInfo's scale), else 1. Extra optional config fields read with defaults:
+    ``decoder_context`` (True), ``pos_encoding`` ("learned"), ``codebook_layers`` (1),
+    ``codebook_social`` (True).
+    """
+
+    def __init__(self, cfg, past_len: int, future_len: int, scale: float | None = None):
+        super().__init__()
+        self.cfg = cfg
+        self.past_len, self.future_len = past_len, future_len
+        s = cfg.scale if getattr(cfg, "scale", None) is not None else scale
+        self.scale = float(s) if s is not None else 1.0
+        self.beta = float(cfg.beta)
+        self.decoder_context = bool(getattr(cfg, "decoder_context", True))
+        d, h, m, p, L = cfg.d_model, cfg.heads, cfg.mlp_dim, cfg.dropout, cfg.layers
+        pos = getattr(cfg, "pos_encoding", "learned")
+        D = cfg.code_dim
+
+        def st():
+            return SocialTemporalBlock(d, h, m, p)
+
+        def cross():
+            return CrossAttentionBlock(d, h, m, p)
+
+        # context encoder
+        self.ctx_embed = nn.Linear(4, d)
+        self.ctx_pos = TemporalEncoding(d, past_len, pos)
+        self.ctx_blocks = nn.ModuleList(st() for _ in range(L))
+        self.ctx_norm = nn.LayerNorm(d)
+        # posterior encoder
+        self.enc_embed = nn.Linear(4, d)
+        self.enc_pos = TemporalEncoding(d, future_len, pos)
+        self.enc_blocks = nn.ModuleList(st() for _ in range(L))
+        self.enc_cross = nn.ModuleList(cross() for _ in range(L))
+        self.enc_norm = nn.LayerNorm(d)
+        self.enc_proj = nn.Linear(d, D)
+        # codebook
+        self.codebook_module = build_codebook(cfg)
+        # decoder
+        self.dec_embed = nn.Linear(D, d)
+        self.dec_pos = TemporalEncoding(d, future_len, pos)
+        self.dec_blocks = nn.ModuleList(st() for _ in range(L))
+        self.dec_cross = (
+            nn.ModuleList(cross() for _ in range(L)) if self.decoder_context else None
+        )
+        self.dec_norm = nn.LayerNorm(d)
+        self.dec_head = nn.Linear(d, 2)
+
+    @property
+    def codebook_size(self) -> int:
+        return self.cfg.codebook_size
+
+    # ---------------------------------------------------------------- packed internals
+    def _normalise_past(self, past_p: Tensor) -> tuple[Tensor, Tensor]:
+        """packed past (N, Tp, 2) -> (relative normalised past, last observed position (N,1,2))."""
+        last = past_p[:, -1:, :]
+        return (past_p - last) / self.scale, last
+
+    def _context_packed(self, past_p: Tensor, layout: AgentLayout) -> Tensor:
+        rel, _ = self._normalise_past(past_p)
+        x = self.ctx_pos(self.ctx_embed(trajectory_features(rel)))
+        for block in self.ctx_blocks:
+            x = block(x, layout)
+        return self.ctx_norm(x)
+
+    def _posterior_packed(
+        self, future_p: Tensor, past_p: Tensor, h_ctx_p: Tensor, layout: AgentLayout
+    ) -> Tensor:
+        rel = (future_p - past_p[:, -1:, :]) / self.scale
+        x = self.enc_pos(self.enc_embed(trajectory_features(rel, torch.zeros_like(rel[:, :1]))))
+        for block, cross in zip(self.enc_blocks, self.enc_cross):
+            x = block(x, layout)
+            x = cross(x, h_ctx_p)
+        return self.enc_proj(self.enc_norm(x))
+
+    def _decode_packed(
+        self,
+        z_q: Tensor,
+        h_ctx_p: Tensor,
+        layout: AgentLayout,
+        memory_index: Tensor | None = None,
+    ) -> Tensor:
+        """(n, T, D_r) quantised latents -> (n, T, 2) normalised offsets from the last position."""
+        x = self.dec_pos(self.dec_embed(z_q))
+        for i, block in enumerate(self.dec_blocks):
+            x = block(x, layout)
+            if self.dec_cross is not None:
+                x = self.dec_cross[i](x, h_ctx_p, memory_index=memory_index)
+        return self.dec_head(self.dec_norm(x))
+
+    # ---------------------------------------------------------------- public API
+    def encode_context(self, past: Tensor, agent_mask: Tensor | AgentLayout) -> Tensor:
+        """past (B, A, Tp, 2) absolute -> h_ctx (B, A, Tp, d) (zeros at padded agents)."""
+        layout = as_layout(agent_mask)
+        return layout.unpack(self._context_packed(layout.pack(past), layout))
+
+    def codebook(
+        self, h_ctx: Tensor, agent_mask: Tensor | AgentLayout, lambda_xi: float | Tensor = 1.0
+    ) -> Tensor:
+        """h_ctx (B, A, Tp, d) -> conditioned codebooks e_c (B, A, C, D_r)."""
+        return self.codebook_module(h_ctx, agent_mask, lambda_xi)
+
+    def encode_future(
+        self, future: Tensor, past: Tensor, h_ctx: Tensor, agent_mask: Tensor | AgentLayout
+    ) -> Tensor:
+        """future (B, A, T, 2) absolute -> pre-quantisation latents z (B, A, T, D_r)."""
+        layout = as_layout(agent_mask)
+        z = self._posterior_packed(
+            layout.pack(future), layout.pack(past), layout.pack(h_ctx), layout
+        )
+        return layout.unpack(z)
+
+    def decode_codes(
+        self,
+        codes: Tensor,
+        e_c: Tensor,
+        h_ctx: Tensor,
+        past: Tensor,
+        agent_mask: Tensor | AgentLayout,
+    ) -> Tensor:
+        """Codes -> absolute futures.
+
+        codes (B, A, T) -> (B, A, T, 2), or codes (B, S, A, T) (S samples per scene) ->
+        (B, S, A, T, 2). ``e_c`` (B, A, C, D_r), ``h_ctx`` (B, A, Tp, d) and ``past``
+        (B, A, Tp, 2) are per scene and are shared by the samples (gathered, not recomputed).
+        Padded agents get their last observed position.
+        """
+        layout = as_layout(agent_mask)
+        B, A = layout.B, layout.A
+        sampled = codes.dim() == 4
+        if not sampled:
+            codes = codes.unsqueeze(1)
+        S = codes.shape[1]
+        if codes.shape[0] != B or codes.shape[2] != A:
+            raise ValueError(f"codes {tuple(codes.shape)} do not match (B={B}, A={A})")
+        e_p = layout.pack(e_c)  # (N, C, D)
+        h_p = layout.pack(h_ctx)
+        last = layout.pack(past)[:, -1:, :]  # (N, 1, 2)
+        if S == 1:
+            rep, src = layout, None
+        else:
+            rep, src = layout.repeat(S)
+        codes_p = rep.pack(codes.reshape(B * S, A, codes.shape[-1]))  # (M, T)
+        C, D = e_p.shape[-2:]
+        owner = torch.arange(layout.N, device=codes.device) if src is None else src
+        rows = codes_p + (owner * C).unsqueeze(1)  # row of each code in the flat (N*C, D) table
+        z_q = e_p.reshape(-1, D).index_select(0, rows.reshape(-1)).view(*codes_p.shape, D)
+        y = self._decode_packed(z_q, h_p, rep, memory_index=src) * self.scale
+        y = y + (last if src is None else last.index_select(0, src))
+        out = rep.unpack(y)  # (B*S, A, T, 2), zeros at padding
+        # padded agents: their last observed position
+        pad_last = past[:, :, -1:, :].unsqueeze(1).expand(B, S, A, 1, 2).reshape(B * S, A, 1, 2)
+        out = torch.where(rep.agent_mask[:, :, None, None], out, pad_last)
+        out = out.view(B, S, A, *out.shape[2:])
+        return out if sampled else out[:, 0]
+
+    def encode_codes(
+        self,
+        past: Tensor,
+        future: Tensor,
+        agent_mask: Tensor,
+        lambda_xi: float | Tensor = 1.0,
+    ) -> dict[str, Tensor]:
+        """Codes of ground-truth futures (stage-2 targets), with the context and codebooks.
+
+        Returns dict(codes (B, A, T) long, e_c (B, A, C, D_r), h_ctx (B, A, Tp, d)).
+        """
+        layout = as_layout(agent_mask)
+        past_p, fut_p = layout.pack(past), layout.pack(future)
+        h = self._context_packed(past_p, layout)
+        e = self.codebook_module.forward_packed(h, layout, lambda_xi)
+        z = self._posterior_packed(fut_p, past_p, h, layout)
+        _, codes, _, _ = quantize(z, e)
+        return {
+            "codes": layout.unpack(codes),
+            "e_c": layout.unpack(e),
+            "h_ctx": layout.unpack(h),
+        }
+
+    def forward(self, batch_or_tensors: Any, lambda_xi: float | Tensor = 1.0) -> dict[str, Tensor]:
+        """Reconstruct a batch (a SceneBatch, a dict or a (past, future, agent_mask) tuple).
+
+        Returns dict(recon (B, A, T, 2) absolute, codes (B, A, T), loss, recon_loss,
+        emb_loss, commit_loss, perplexity, usage). Padded agents: recon = last observed
+        position, codes = 0.
+        """
+        past, future, agent_mask = _unpack_inputs(batch_or_tensors)
+        layout = as_layout(agent_mask)
+        past_p, fut_p = layout.pack(past), layout.pack(future)
+        last = past_p[:, -1:, :]
+        target = (fut_p - last) / self.scale
+
+        h = self._context_packed(past_p, layout)
+        e = self.codebook_module.forward_packed(h, layout, lambda_xi)
+        z = self._posterior_packed(fut_p, past_p, h, layout)
+        z_q, codes, emb_loss, commit_loss = quantize(z, e)
+        y = self._decode_packed(z_q, h, layout)
+
+        recon_loss = F.mse_loss(y, target) if layout.N else y.sum() * 0
+        loss = recon_loss + emb_loss + self.beta * commit_loss
+        recon = layout.unpack(y * self.scale + last)
+        recon = torch.where(layout.agent_mask[:, :, None, None], recon, past[:, :, -1:, :])
+        usage = codebook_usage(codes, None, self.codebook_size)
+        return {
+            "recon": recon,
+            "codes": layout.unpack(codes),
+            "loss": loss,
+            "recon_loss": recon_loss,
+            "emb_loss": emb_loss,
+            "commit_loss": commit_loss,
+            "perplexity": usage["perplexity"],
+            "usage": usage["usage"],
+        }

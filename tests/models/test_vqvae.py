@@ -1,0 +1,135 @@
+import pytest
+import torch
+
+from lrvq.config import ModelConfig
+from lrvq.data.batch import DatasetInfo, SceneBatch
+from lrvq.models.vqvae import VQVAE
+
+torch.set_num_threads(1)
+
+TP, T = 4, 5
+
+
+def _cfg(**kw):
+    base = dict(d_model=16, heads=2, mlp_dim=32, dropout=0.0, codebook_size=8, code_dim=4, rank=2)
+    base.update(kw)
+    return ModelConfig(**base)
+
+
+def _data(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.tensor([[1, 1, 0], [1, 0, 0], [1, 1, 1]], dtype=torch.bool)
+    past = torch.randn(3, 3, TP, 2, generator=g).cumsum(2) * 5 + 100
+    future = past[:, :, -1:] + torch.randn(3, 3, T, 2, generator=g).cumsum(2) * 5
+    return past, future, mask
+
+
+@pytest.mark.parametrize("kind", ["static", "full_rank", "low_rank"])
+def test_forward_shapes_and_gradients(kind):
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(codebook=kind), TP, T, scale=10.0)
+    past, future, mask = _data()
+    out = model((past, future, mask), 0.5)
+    assert out["recon"].shape == (3, 3, T, 2)
+    assert out["codes"].shape == (3, 3, T) and out["codes"].dtype == torch.long
+    for k in ("loss", "recon_loss", "emb_loss", "commit_loss"):
+        assert out[k].dim() == 0 and torch.isfinite(out[k])
+    out["loss"].backward()
+    enc = model.enc_embed.weight.grad
+    assert enc is not None and enc.abs().sum() > 0  # straight-through reaches the encoder
+    assert model.ctx_embed.weight.grad.abs().sum() > 0
+    # the public methods compose to the same reconstruction
+    model.eval()
+    out = model((past, future, mask), 0.5)
+    h = model.encode_context(past, mask)
+    e = model.codebook(h, mask, 0.5)
+    z = model.encode_future(future, past, h, mask)
+    assert z.shape == (3, 3, T, 4) and e.shape == (3, 3, 8, 4)
+    y = model.decode_codes(out["codes"], e, h, past, mask)
+    assert torch.allclose(y[mask], out["recon"][mask], atol=1e-4)
+
+
+def test_scene_batch_input_and_scale_from_config():
+    info = DatasetInfo("toy", 0.4, "px", TP, T, (2.0,), scale=7.0)
+    past, future, mask = _data()
+    batch = SceneBatch(past, future, mask, info)
+    model = VQVAE(_cfg(), TP, T, scale=info.scale)
+    assert model.scale == 7.0
+    assert VQVAE(_cfg(scale=3.0), TP, T, scale=info.scale).scale == 3.0
+    out = model(batch, 1.0)
+    assert out["recon"].shape == (3, 3, T, 2)
+
+
+def test_padded_agents_do_not_influence_real_ones():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(dropout=0.1), TP, T, scale=10.0).eval()
+    past, future, mask = _data()
+    out = model((past, future, mask), 1.0)
+    p2, f2 = past.clone(), future.clone()
+    p2[~mask] = torch.randn_like(p2[~mask]) * 1000
+    f2[~mask] = torch.randn_like(f2[~mask]) * 1000
+    out2 = model((p2, f2, mask), 1.0)
+    assert torch.allclose(out["recon"][mask], out2["recon"][mask], atol=1e-4)
+    assert torch.equal(out["codes"][mask], out2["codes"][mask])
+    for k in ("loss", "recon_loss", "emb_loss", "commit_loss"):
+        assert torch.allclose(out[k], out2[k], atol=1e-6)
+    # NaN padding is harmless too
+    p3 = past.clone()
+    p3[~mask] = float("nan")
+    out3 = model((p3, future, mask), 1.0)
+    assert torch.allclose(out["recon"][mask], out3["recon"][mask], atol=1e-4)
+    assert torch.isfinite(out3["loss"])
+
+
+def test_decode_with_sample_dimension_matches_per_sample():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+    past, future, mask = _data()
+    h = model.encode_context(past, mask)
+    e = model.codebook(h, mask, 1.0)
+    codes = torch.randint(0, 8, (3, 4, 3, T))
+    y = model.decode_codes(codes, e, h, past, mask)
+    assert y.shape == (3, 4, 3, T, 2)
+    for s in range(4):
+        ys = model.decode_codes(codes[:, s], e, h, past, mask)
+        assert torch.allclose(y[:, s][mask], ys[mask], atol=1e-5)
+    # padded agents sit at their last observed position
+    assert torch.allclose(y[:, 0][~mask], past[:, :, -1:][~mask].expand(-1, T, 2))
+
+
+def test_encode_codes_matches_forward():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+    past, future, mask = _data()
+    enc = model.encode_codes(past, future, mask, 1.0)
+    out = model((past, future, mask), 1.0)
+    assert torch.equal(enc["codes"][mask], out["codes"][mask])
+
+
+def test_overfits_single_batch():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(dropout=0.0), TP, T, scale=10.0)
+    past, future, mask = _data()
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    first = None
+    for step in range(100):
+        out = model((past, future, mask), min(1.0, step / 50))
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        if first is None:
+            first = out["recon_loss"].item()
+    last = out["recon_loss"].item()
+    assert last < 0.1 * first, (first, last)
+
+
+def test_results_do_not_depend_on_batching():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+    past, future, mask = _data()
+    out = model((past, future, mask), 1.0)
+    for b in range(3):
+        real = mask[b].nonzero().squeeze(1)
+        one = model((past[b : b + 1, real], future[b : b + 1, real], mask[b : b + 1, real]), 1.0)
+        assert torch.allclose(one["recon"][0], out["recon"][b, real], atol=1e-4)
+        assert torch.equal(one["codes"][0], out["codes"][b, real])
