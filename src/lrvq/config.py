@@ -36,6 +36,7 @@ class ModelConfig:
     rank: int = 8  # r of the low-rank instance codebook
     beta: float = 0.25  # commitment weight
     scale: float | None = None  # coordinate scale; None: the dataset's default
+    lambda_ramp: float = 0.5  # fraction of training over which lambda_xi ramps 0 -> 1 (cosine)
 
 
 @dataclass
@@ -53,6 +54,7 @@ class TrainConfig:
     threads: int = 2
     device: str = "cpu"
     out_dir: str = "runs/default"
+    grad_clip: float = 1.0
 
 
 @dataclass
@@ -70,6 +72,10 @@ class PriorConfig:
     lr: float = 5e-4
     rotation_deg: float = 5.0
     val_every: int = 5
+    samples: int = 200  # N guesses per agent at evaluation
+    k: int = 20  # K predictions kept
+    select: str = "kmeans"  # kmeans | uniform | none
+    sample_steps: int = 100  # reverse steps used at sampling (<= steps)
 
 
 @dataclass

@@ -1,0 +1,231 @@
+"""One training loop for both stages: seeds, batching, checkpoints, resume, DDP, logs.
+
+A *stage* (``VQVAEStage`` for stage 1, ``PriorStage`` for stage 2) says what is trained and
+how it is scored; this loop does the rest:
+
+- batches of scenes with similar agent counts (``bucketed_order``), randomly rotated;
+- AdamW with a multi-step learning-rate decay set from the epoch (so resume is exact);
+- validation every ``val_every`` epochs on a split carved from training data; the best
+  checkpoint (lowest ``stage.select_key``) is kept as ``best.safetensors``;
+- ``last.safetensors`` after every epoch with optimizer and RNG state, for ``--resume``;
+- metrics appended to ``log.jsonl`` (and TensorBoard when it is installed), a tqdm bar;
+- data-parallel under ``torchrun`` (gloo on CPU, nccl on GPU), rank 0 alone logs and saves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DistributedSampler
+from tqdm.auto import tqdm
+
+from lrvq.data.augment import bucketed_order, rotate_scenes
+from lrvq.data.batch import SceneBatch, SceneSet
+from lrvq.training.checkpoint import (
+    load_model_weights,
+    load_optimizer_state,
+    read_checkpoint,
+    save_checkpoint,
+    set_rng_state,
+)
+
+
+@dataclass
+class LoopSettings:
+    """The knobs of the loop itself (both stages fill it from their config section)."""
+
+    epochs: int
+    batch_size: int
+    lr: float
+    betas: tuple[float, float] = (0.5, 0.9)
+    weight_decay: float = 0.01
+    lr_milestones: tuple[float, ...] = (0.5, 0.75, 0.9)
+    lr_gamma: float = 0.6
+    rotation_deg: float = 0.0
+    val_every: int = 5
+    seed: int = 0
+    threads: int = 2
+    device: str = "cpu"
+    grad_clip: float = 1.0
+
+
+class Stage(Protocol):
+    name: str
+    select_key: str  # validation metric to minimise for model selection
+    model: torch.nn.Module
+
+    def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float) -> tuple[torch.Tensor, dict[str, float]]: ...
+
+    def validate(self, model: torch.nn.Module, val_set: SceneSet, progress: float) -> dict[str, float]: ...
+
+    def meta(self) -> dict[str, Any]: ...
+
+
+def lr_at(settings: LoopSettings, epoch: int) -> float:
+    passed = sum(epoch >= math.ceil(m * settings.epochs) for m in settings.lr_milestones)
+    return settings.lr * settings.lr_gamma**passed
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class Distributed:
+    """Rank/world facts; a no-op when not launched by torchrun."""
+
+    def __init__(self, device: str):
+        self.enabled = int(os.environ.get("WORLD_SIZE", "1")) > 1
+        if self.enabled and not dist.is_initialized():
+            backend = "nccl" if device.startswith("cuda") else "gloo"
+            dist.init_process_group(backend)
+        self.rank = dist.get_rank() if self.enabled else 0
+        self.world = dist.get_world_size() if self.enabled else 1
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = torch.device(f"cuda:{local}" if device.startswith("cuda") and self.enabled else device)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self) -> None:
+        if self.enabled:
+            dist.barrier()
+
+
+def train(
+    stage: Stage,
+    settings: LoopSettings,
+    fit_set: SceneSet,
+    val_set: SceneSet,
+    out_dir: str | Path,
+    resume: bool = False,
+    progress_bar: bool = True,
+    on_epoch_end: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """Train ``stage.model`` and return a summary (best score, epochs, wall time, paths).
+
+    ``on_epoch_end(epoch)`` is called after each epoch's checkpoint is on disk (tests use it
+    to simulate a crash at that point).
+    """
+    out_dir = Path(out_dir)
+    torch.set_num_threads(settings.threads)
+    ddp = Distributed(settings.device)
+    seed_everything(settings.seed)
+    model = stage.model.to(ddp.device)
+    optimizer = torch.optim.AdamW(
+        [p for p in model.parameters() if p.requires_grad],
+        lr=settings.lr,
+        betas=tuple(settings.betas),
+        weight_decay=settings.weight_decay,
+    )
+    last_path, best_path = out_dir / "last.safetensors", out_dir / "best.safetensors"
+    start_epoch, best, best_epoch, step = 0, math.inf, -1, 0
+    if last_path.exists() and not resume:
+        raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another output folder")
+    if resume and last_path.exists():
+        tensors, meta = read_checkpoint(last_path)
+        load_model_weights(model, tensors)
+        load_optimizer_state(optimizer, tensors, meta)
+        set_rng_state(tensors, meta["rng"])
+        state = meta["train_state"]
+        start_epoch, best, best_epoch, step = state["epoch"], state["best"], state["best_epoch"], state["step"]
+        if ddp.main:
+            print(f"resuming {stage.name} from {last_path} at epoch {start_epoch}")
+    # find_unused_parameters: a batch of one-agent scenes skips the social attention
+    net = DistributedDataParallel(model, find_unused_parameters=True) if ddp.enabled else model
+
+    counts = fit_set.scenes.agent_mask.sum(1)
+    per_rank_batch = max(1, settings.batch_size // ddp.world)
+    sampler = DistributedSampler(range(len(fit_set)), ddp.world, ddp.rank, shuffle=True, seed=settings.seed) if ddp.enabled else None
+    steps_per_epoch = math.ceil((len(fit_set) // ddp.world if ddp.enabled else len(fit_set)) / per_rank_batch)
+    total_steps = max(1, settings.epochs * steps_per_epoch)
+    writer = _tensorboard(out_dir) if ddp.main else None
+    log_path = out_dir / "log.jsonl"
+    if ddp.main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+
+    bar = tqdm(range(start_epoch, settings.epochs), desc=f"train {stage.name}", disable=not (progress_bar and ddp.main), initial=start_epoch, total=settings.epochs)
+    t_start = time.time()
+    for epoch in bar:
+        lr = lr_at(settings, epoch)
+        for g in optimizer.param_groups:
+            g["lr"] = lr
+        gen = torch.Generator().manual_seed(settings.seed * 1_000_003 + epoch)
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+            indices = torch.tensor(list(sampler))
+        else:
+            indices = torch.arange(len(fit_set))
+        net.train()
+        sums: dict[str, float] = {}
+        n_batches, n_agents, t_epoch = 0, 0, time.time()
+        for chunk in bucketed_order(indices, counts, per_rank_batch, gen):
+            batch = rotate_scenes(fit_set.scenes.select(chunk), settings.rotation_deg, gen).to(ddp.device)
+            loss, logs = stage.train_loss(net, batch, progress=step / total_steps)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if settings.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
+            optimizer.step()
+            step += 1
+            n_batches += 1
+            n_agents += batch.num_agents
+            for k, v in logs.items():
+                sums[k] = sums.get(k, 0.0) + v
+        seconds = time.time() - t_epoch
+        record: dict[str, Any] = {"epoch": epoch + 1, "step": step, "lr": lr, "seconds": round(seconds, 3),
+                                  "agents_per_s": round(n_agents * ddp.world / max(seconds, 1e-9), 1)}
+        record.update({f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()})
+        last_epoch = epoch + 1 == settings.epochs
+        if ddp.main and ((epoch + 1) % settings.val_every == 0 or last_epoch):
+            val = stage.validate(model, val_set, progress=step / total_steps)
+            record.update({f"val_{k}": v for k, v in val.items()})
+            if val[stage.select_key] < best:
+                best, best_epoch = val[stage.select_key], epoch + 1
+                save_checkpoint(best_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record))
+        if ddp.main:
+            save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record), optimizer)
+            with open(log_path, "a") as f:
+                f.write(json.dumps(record) + "\n")
+            if writer is not None:
+                for k, v in record.items():
+                    if isinstance(v, (int, float)) and k != "epoch":
+                        writer.add_scalar(k, v, epoch + 1)
+            shown = {k: f"{v:.4g}" for k, v in record.items() if k in ("train_loss", "train_ade", f"val_{stage.select_key}")}
+            bar.set_postfix(shown)
+        ddp.barrier()
+        if on_epoch_end is not None:
+            on_epoch_end(epoch + 1)
+    if writer is not None:
+        writer.close()
+    return {"best": best, "best_epoch": best_epoch, "epochs": settings.epochs, "seconds": time.time() - t_start,
+            "best_path": str(best_path), "last_path": str(last_path)}
+
+
+def _meta(stage: Stage, epoch: int, step: int, best: float, best_epoch: int, record: dict) -> dict[str, Any]:
+    meta = stage.meta()
+    meta["train_state"] = {"epoch": epoch, "step": step, "best": best, "best_epoch": best_epoch, "record": record}
+    return meta
+
+
+def _tensorboard(out_dir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard is optional
+        return None
+    return SummaryWriter(str(out_dir / "tb"))

@@ -1,0 +1,78 @@
+"""The shared training loop: logs, model selection, exact resume."""
+
+import json
+
+import pytest
+import torch
+
+from lrvq.training.checkpoint import read_checkpoint
+from lrvq.training.loop import lr_at, train
+from lrvq.training.stages import VQVAEStage, load_vqvae
+from tests.synthetic import INFO, params_of, scenes, split, tiny_config
+
+
+def _run(out, epochs, resume=False, seed=0):
+    cfg = tiny_config(f"train.epochs={epochs}", f"train.seed={seed}")
+    fit, val = split(scenes(40))
+    stage = VQVAEStage(cfg, INFO)
+    summary = train(stage, stage.settings(), fit, val, out, resume=resume, progress_bar=False)
+    return stage, summary
+
+
+def test_training_writes_log_best_and_last(tmp_path):
+    stage, summary = _run(tmp_path, epochs=3)
+    lines = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in lines] == [1, 2, 3]
+    assert all("val_recon_ade" in r and "train_loss" in r for r in lines)
+    best = min(r["val_recon_ade"] for r in lines)
+    assert summary["best"] == pytest.approx(best)
+    model, meta = load_vqvae(tmp_path / "best.safetensors")
+    assert meta["train_state"]["best_epoch"] == summary["best_epoch"]
+    _, last_meta = read_checkpoint(tmp_path / "last.safetensors")
+    assert last_meta["train_state"]["epoch"] == 3 and "optimizer" in last_meta
+
+
+class Crash(Exception):
+    pass
+
+
+def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
+    full, _ = _run(tmp_path / "full", epochs=4)
+    fit, val = split(scenes(40))
+
+    def crash_after_two(epoch):
+        if epoch == 2:
+            raise Crash  # the process dies right after epoch 2's checkpoint is on disk
+
+    cut = VQVAEStage(tiny_config("train.epochs=4"), INFO)
+    with pytest.raises(Crash):
+        train(cut, cut.settings(), fit, val, tmp_path / "cut", progress_bar=False, on_epoch_end=crash_after_two)
+    torch.rand(100)  # a fresh process would not share the crashed one's RNG state
+    resumed = VQVAEStage(tiny_config("train.epochs=4"), INFO)
+    train(resumed, resumed.settings(), fit, val, tmp_path / "cut", resume=True, progress_bar=False)
+    a, b = params_of(full.model), params_of(resumed.model)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_seeded_runs_are_reproducible_and_seeds_matter(tmp_path):
+    a, _ = _run(tmp_path / "a", epochs=1, seed=3)
+    b, _ = _run(tmp_path / "b", epochs=1, seed=3)
+    c, _ = _run(tmp_path / "c", epochs=1, seed=4)
+    pa, pb, pc = params_of(a.model), params_of(b.model), params_of(c.model)
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert any(not torch.equal(pa[k], pc[k]) for k in pa)
+
+
+def test_refuses_to_overwrite_a_run_without_resume(tmp_path):
+    _run(tmp_path, epochs=1)
+    with pytest.raises(FileExistsError, match="--resume"):
+        _run(tmp_path, epochs=1)
+
+
+def test_learning_rate_steps_down_at_milestones():
+    from lrvq.training.loop import LoopSettings
+
+    s = LoopSettings(epochs=10, batch_size=1, lr=1.0, lr_milestones=(0.5, 0.8), lr_gamma=0.5)
+    assert [lr_at(s, e) for e in (0, 4, 5, 7, 8, 9)] == [1.0, 1.0, 0.5, 0.5, 0.25, 0.25]
