@@ -54,9 +54,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "test") -> None:
+def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "test", required: bool = True) -> None:
     """Options every data-reading command shares."""
-    parser.add_argument("--dataset", "-d", required=True,
+    parser.add_argument("--dataset", "-d", required=required,
                         help="sdd, nba, nba-cle, nfl, ethucy:<scene> or csv:<path>")
     if split is not None:
         parser.add_argument("--split", default=split, choices=("train", "val", "fit", "test"),
@@ -89,28 +89,71 @@ _positive_int.__name__ = "positive int"  # argparse names the type in its messag
 # --------------------------------------------------------------------------- evaluate
 
 
-@command("evaluate", "evaluate a method on a split: print the table, optionally save JSON")
+@command("evaluate", "evaluate a baseline or a trained checkpoint on a split: print the table, save JSON")
 def _build_evaluate(p: argparse.ArgumentParser) -> None:
     from lrvq.evaluation.baselines import BASELINES
 
-    add_data_arguments(p, split="test")
-    p.add_argument("--method", "-m", required=True, choices=sorted(BASELINES),
+    add_data_arguments(p, split="test", required=False)
+    p.add_argument("--method", "-m", choices=sorted(BASELINES),
                    help="cv: constant velocity (one sample); cv-sampled: K perturbed samples, "
                         "noise fitted on the 'fit' split")
+    p.add_argument("--checkpoint", help="a trained model: a .safetensors file, a run folder or a "
+                                        "shipped name (e.g. sdd); its dataset is the default")
+    p.add_argument("--reconstruct", action="store_true",
+                   help="stage-1 report: reconstruction ADE/FDE and codebook use")
     p.add_argument("--k", type=_positive_int, default=20,
-                   help="samples per agent (default: 20; cv always uses 1)")
+                   help="predictions per agent (default: 20; cv always uses 1)")
+    p.add_argument("--samples", type=_positive_int, default=200,
+                   help="guesses N per agent before selection (default: 200)")
+    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"),
+                   help="N -> K: k-means centroids, K uniform of N, or none (N = K)")
+    p.add_argument("--steps", type=_positive_int, default=None,
+                   help="reverse diffusion steps (default: all Psi; fewer skip steps)")
+    p.add_argument("--limit", type=_positive_int, default=None,
+                   help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
-    p.add_argument("--batch-size", type=_positive_int, default=256,
-                   help="scenes per batch (default: 256)")
+    p.add_argument("--batch-size", type=_positive_int, default=None,
+                   help="scenes per batch (default: 256, 64 for a checkpoint)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run_evaluate)
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    if args.checkpoint:
+        from lrvq.evaluation.model_report import evaluate_checkpoint
+
+        results = evaluate_checkpoint(args)
+    else:
+        if not args.method or not args.dataset:
+            raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
+        results = _evaluate_baseline(args)
+    from lrvq.evaluation.report import format_table, write_json
+
+    print(format_table(results) if "horizons" in results else _format_flat(results))
+    if results.get("extra", {}).get("summary"):
+        print(results["extra"]["summary"])
+    if args.output:
+        path = write_json(results, args.output)
+        print(f"results written to {path}")
+    return 0
+
+
+def _format_flat(results: dict) -> str:
+    lines = [f"{results['dataset']} ({results['split']}), {results['method']}"]
+    lines += [f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}" for k, v in results["metrics"].items()]
+    return "\n".join(lines)
+
+
+def _evaluate_baseline(args: argparse.Namespace) -> dict:
     from lrvq.evaluation.baselines import get_baseline
-    from lrvq.evaluation.report import evaluate_predictor, format_table, write_json
+    from lrvq.evaluation.report import evaluate_predictor
 
     predictor = get_baseline(args.method)
     k = args.k if predictor.stochastic else 1
@@ -119,17 +162,21 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         # Hyper-parameters only ever see train minus validation.
         predictor.fit(_load(args, "fit"), k=k, seed=args.seed)
     extra["params"] = predictor.params()
-    sceneset = _load(args, args.split)
-    results = evaluate_predictor(
+    sceneset = limit_scenes(_load(args, args.split), args.limit)
+    return evaluate_predictor(
         predictor, sceneset, k, dataset=args.dataset, method=args.method,
-        batch_size=args.batch_size, seed=args.seed, device=args.device,
+        batch_size=args.batch_size or 256, seed=args.seed, device=args.device,
         progress=not args.no_progress, extra=extra,
     )
-    print(format_table(results))
-    if args.output:
-        path = write_json(results, args.output)
-        print(f"results written to {path}")
-    return 0
+
+
+def limit_scenes(sceneset, limit: int | None):
+    """The first ``limit`` scenes of a split (all without a limit)."""
+    import numpy as np
+
+    if limit is None or limit >= len(sceneset):
+        return sceneset
+    return sceneset.subset(np.arange(limit))
 
 
 # --------------------------------------------------------------------------- data
@@ -175,6 +222,212 @@ def _run_data_info(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- train / fit
+
+
+def _add_config_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", "-c", default=None, help="YAML config (configs/*.yaml); defaults otherwise")
+    p.add_argument("--data-dir", default=None, help="data folder (default: $LRVQ_DATA or ../shared/data)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("overrides", nargs="*", default=[], metavar="section.key=value",
+                   help="config overrides, e.g. train.epochs=5 model.codebook=static")
+
+
+def _config(args: argparse.Namespace):
+    from lrvq.config import Config
+
+    cfg = Config.load(args.config, args.overrides)
+    if args.data_dir:
+        cfg.data.data_dir = args.data_dir
+    return cfg
+
+
+def _fit_val(cfg):
+    from lrvq.data import load_dataset
+
+    d = cfg.data
+    kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed)
+    return load_dataset(d.dataset, "fit", **kw), load_dataset(d.dataset, "val", **kw)
+
+
+def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
+    """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked."""
+    from pathlib import Path
+
+    from lrvq.training.checkpoint import read_checkpoint
+    from lrvq.training.loop import train
+
+    settings = stage.settings()
+    last = Path(out) / "last.safetensors"
+    if resume and last.exists():
+        state = read_checkpoint(last)[1]["train_state"]
+        if state["epoch"] >= settings.epochs:
+            print(f"{stage.name}: {out} already finished {state['epoch']} epochs; kept")
+            return {"best_path": str(Path(out) / "best.safetensors"), "best": state["best"], "seconds": 0.0}
+    print(f"{stage.name}: {len(fit)} fit scenes ({fit.num_agents} agents), {len(val)} val scenes -> {out}")
+    summary = train(stage, settings, fit, val, out, resume=resume, progress_bar=progress)
+    print(f"{stage.name}: best val {stage.select_key} {summary['best']:.4f} at epoch {summary['best_epoch']} "
+          f"({summary['seconds']:.0f} s) -> {summary['best_path']}")
+    return summary
+
+
+@command("train", "train stage 1 (vqvae) or stage 2 (prior); resumable, torchrun-ready")
+def _build_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("stage", choices=("vqvae", "prior"))
+    p.add_argument("--vqvae", help="stage-1 checkpoint to build the prior on (stage prior)")
+    p.add_argument("--out", help="run folder (default: <train.out_dir>/<stage>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    _add_config_arguments(p)
+    p.set_defaults(func=_run_train)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lrvq.data import dataset_info
+
+    cfg = _config(args)
+    out = Path(args.out or Path(cfg.train.out_dir) / args.stage)
+    fit, val = _fit_val(cfg)
+    info = dataset_info(cfg.data.dataset)
+    if args.stage == "vqvae":
+        from lrvq.training.stages import VQVAEStage
+
+        stage = VQVAEStage(cfg, info)
+    else:
+        from lrvq.training.prior_stage import PriorStage
+        from lrvq.weights import resolve_checkpoint
+
+        if not args.vqvae:
+            raise UsageError("train prior needs --vqvae CKPT (a stage-1 checkpoint)")
+        stage = PriorStage(cfg, info, resolve_checkpoint(args.vqvae))
+    _run_stage(stage, fit, val, out, args.resume, not args.no_progress)
+    return 0
+
+
+@command("fit", "stage 1, stage 2 and the test evaluation in one go; rerun to resume")
+def _build_fit(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="run folder (default: train.out_dir of the config)")
+    p.add_argument("--eval-limit", type=_positive_int, default=None, help="evaluate only the first N test scenes")
+    p.add_argument("--steps", type=_positive_int, default=None, help="reverse steps at evaluation (default: prior.sample_steps)")
+    _add_config_arguments(p)
+    p.set_defaults(func=_run_fit)
+
+
+def _run_fit(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lrvq.data import dataset_info
+    from lrvq.training.prior_stage import PriorStage
+    from lrvq.training.stages import VQVAEStage
+
+    cfg = _config(args)
+    out = Path(args.out or cfg.train.out_dir)
+    fit, val = _fit_val(cfg)
+    info = dataset_info(cfg.data.dataset)
+    progress = not args.no_progress
+    s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
+    s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
+    p = cfg.prior
+    ev = argparse.Namespace(
+        checkpoint=s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
+        val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, reconstruct=False,
+        k=p.k, samples=p.samples, select=p.select, steps=args.steps or p.sample_steps, limit=args.eval_limit,
+        seed=cfg.train.seed, batch_size=None, device=cfg.train.device, no_progress=not progress,
+    )
+    from lrvq.evaluation.model_report import evaluate_checkpoint
+    from lrvq.evaluation.report import format_table, write_json
+
+    results = evaluate_checkpoint(ev)
+    print(format_table(results))
+    print(results["extra"]["summary"])
+    print(f"results written to {write_json(results, out / 'results.json')}")
+    return 0
+
+
+# --------------------------------------------------------------------------- predict / plot
+
+
+@command("predict", "forecast one's own tracks: CSV (frame, agent_id, x, y[, scene]) in, CSV out")
+def _build_predict(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", required=True, help="stage-2 checkpoint, run folder or shipped name")
+    p.add_argument("--input", "-i", required=True, help="tracks CSV")
+    p.add_argument("--output", "-o", required=True, help="forecasts CSV (one row per agent, sample, step)")
+    p.add_argument("--k", type=_positive_int, default=20)
+    p.add_argument("--samples", type=_positive_int, default=200)
+    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"))
+    p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
+    p.add_argument("--frame-step", type=_positive_int, default=None,
+                   help="frames between two steps (default: the smallest gap within a track)")
+    p.add_argument("--all-windows", action="store_true", help="forecast from every window, not only each scene's latest")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_run_predict)
+
+
+def _run_predict(args: argparse.Namespace) -> int:
+    from lrvq.evaluation.predict import forecast_csv
+    from lrvq.training.prior_stage import load_forecaster
+    from lrvq.weights import resolve_checkpoint
+
+    model, _ = load_forecaster(resolve_checkpoint(args.checkpoint))
+    table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
+                         args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
+    agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
+    print(f"{len(table)} rows ({agents} agent-windows x {args.k} samples x {model.vqvae.future_len} steps) -> {args.output}")
+    return 0
+
+
+@command("plot", "PNG of a scene's past, true future and K forecasts, or learning curves of runs")
+def _build_plot(p: argparse.ArgumentParser) -> None:
+    add_data_arguments(p, split="test", required=False)
+    p.add_argument("--checkpoint", help="stage-2 checkpoint, run folder or shipped name (scene plot)")
+    p.add_argument("--scene", type=int, nargs="+", default=[0], help="scene index(es) in the split")
+    p.add_argument("--log", nargs="+", metavar="LABEL=LOG.jsonl", help="learning curves instead of a scene")
+    p.add_argument("--k", type=_positive_int, default=20)
+    p.add_argument("--samples", type=_positive_int, default=200)
+    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"))
+    p.add_argument("--steps", type=_positive_int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")
+    p.set_defaults(func=_run_plot)
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import torch
+
+    from lrvq.evaluation import plots
+
+    if args.log:
+        logs = dict(item.split("=", 1) if "=" in item else (Path(item).parent.name, item) for item in args.log)
+        print(f"learning curves -> {plots.plot_curves(logs, args.output)}")
+        return 0
+    if not args.checkpoint:
+        raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
+    from lrvq.evaluation.model_report import load_split
+    from lrvq.training.prior_stage import load_forecaster
+    from lrvq.weights import resolve_checkpoint
+
+    model, meta = load_forecaster(resolve_checkpoint(args.checkpoint))
+    args.limit = None
+    dataset, scenes = load_split(args, meta)
+    bad = [i for i in args.scene if not 0 <= i < len(scenes)]
+    if bad:
+        raise UsageError(f"scene index {bad[0]} is outside 0..{len(scenes) - 1} of {dataset}/{scenes.split}")
+    batch = scenes.scenes.select(torch.tensor(args.scene))
+    gen = torch.Generator().manual_seed(args.seed)
+    pred = model.forecast(batch.past, batch.agent_mask, args.k, args.samples, args.select, args.steps, gen)
+    out = Path(args.output)
+    for j, i in enumerate(args.scene):
+        path = out if len(args.scene) == 1 else out.with_name(f"{out.stem}_{i}{out.suffix}")
+        title = f"{dataset} {scenes.split} scene {i}: {args.k} forecasts ({args.select} of {args.samples})"
+        plots.plot_scene(batch.past[j], batch.future[j], pred[j], batch.agent_mask[j], dataset, path, title)
+        print(f"scene {i} -> {path}")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -191,7 +444,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # "lrvq train vqvae --config c.yaml train.epochs=5": overrides may follow options
+        overrides = [e for e in extra if "=" in e and not e.startswith("-")]
+        if len(overrides) < len(extra) or not hasattr(args, "overrides"):
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        args.overrides = list(args.overrides) + overrides
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return 2

@@ -149,9 +149,9 @@ def window_tracks_csv(
 ) -> dict[str, np.ndarray]:
     """Flat windows plus metadata (scene label, start frame, agent id) as plain arrays."""
     path = Path(path)
-    for name, v in (("past_len", past_len), ("future_len", future_len), ("min_agents", min_agents)):
-        if int(v) != v or v < 1:
-            raise DataError(f"{path}: {name} must be a positive integer, got {v!r}")
+    for name, v, low in (("past_len", past_len, 1), ("future_len", future_len, 0), ("min_agents", min_agents, 1)):
+        if int(v) != v or v < low:  # future_len 0: past-only windows, for forecasting
+            raise DataError(f"{path}: {name} must be an integer >= {low}, got {v!r}")
     rows = parse_tracks_csv(path, frame_step)
     step, length = rows["frame_step"], past_len + future_len
     w = cut_windows(rows["scene_code"], rows["agent_code"], rows["frame"], length, (length - 1) * step, min_agents)

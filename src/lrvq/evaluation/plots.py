@@ -1,0 +1,102 @@
+"""Pictures: one scene's past, true future and K forecasts; learning curves from log.jsonl.
+
+Sports scenes get their playing surface drawn under the tracks (an NBA court of 94 x 50 ft, an
+NFL field of 120 x 53.3 yd, both in metres). SDD is in image pixels with y pointing down, so
+its y axis is inverted to look like the video.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Arc, Circle, Rectangle  # noqa: E402
+
+FT = 28 / 94  # LED's "metres" per foot on the NBA court
+YD = 0.9144
+
+
+def _nba_court(ax) -> None:
+    kw = dict(fill=False, color="0.6", lw=1)
+    L, W = 94 * FT, 50 * FT
+    ax.add_patch(Rectangle((0, 0), L, W, **kw))
+    ax.plot([L / 2, L / 2], [0, W], color="0.6", lw=1)
+    ax.add_patch(Circle((L / 2, W / 2), 6 * FT, **kw))
+    for x0, sign in ((0, 1), (L, -1)):
+        hoop = (x0 + sign * 5.25 * FT, W / 2)
+        ax.add_patch(Circle(hoop, 0.75 * FT, **kw))
+        ax.add_patch(Rectangle((x0 if sign > 0 else x0 - 19 * FT, W / 2 - 8 * FT), 19 * FT, 16 * FT, **kw))
+        theta = (-68, 68) if sign > 0 else (112, 248)
+        ax.add_patch(Arc(hoop, 47.5 * FT, 47.5 * FT, theta1=theta[0], theta2=theta[1], **kw))
+
+
+def _nfl_field(ax) -> None:
+    ax.add_patch(Rectangle((0, 0), 120 * YD, 53.3 * YD, fill=True, color="#e8f3e8", zorder=0))
+    for yard in range(10, 111, 10):
+        ax.plot([yard * YD] * 2, [0, 53.3 * YD], color="0.7", lw=0.8, zorder=0)
+    for end in (0, 110):
+        ax.add_patch(Rectangle((end * YD, 0), 10 * YD, 53.3 * YD, fill=True, color="#d5e8d5", zorder=0))
+
+
+def plot_scene(past, future, predictions, agent_mask, dataset: str, path: str | Path, title: str = "") -> Path:
+    """past (A, Tp, 2), future (A, T, 2), predictions (A, K, T, 2), agent_mask (A,) -> PNG."""
+    past, future, predictions = (np.asarray(x) for x in (past, future, predictions))
+    mask = np.asarray(agent_mask, bool)
+    fig, ax = plt.subplots(figsize=(7, 6) if not dataset.startswith(("nba", "nfl")) else (10, 5.5))
+    if dataset.startswith("nba"):
+        _nba_court(ax)
+    elif dataset.startswith("nfl"):
+        _nfl_field(ax)
+    colors = plt.cm.tab20(np.linspace(0, 1, max(int(mask.sum()), 1)))
+    for i, a in enumerate(np.flatnonzero(mask)):
+        c = colors[i % len(colors)]
+        for k in range(predictions.shape[1]):
+            track = np.concatenate([past[a, -1:], predictions[a, k]])
+            ax.plot(track[:, 0], track[:, 1], color=c, lw=0.8, alpha=0.45)
+        ax.plot(past[a, :, 0], past[a, :, 1], color=c, lw=2.2, marker="o", ms=2.5)
+        truth = np.concatenate([past[a, -1:], future[a]])
+        ax.plot(truth[:, 0], truth[:, 1], color="k", lw=1.4, ls="--")
+    ax.plot([], [], color="0.3", lw=2.2, marker="o", ms=2.5, label="past")
+    ax.plot([], [], color="k", lw=1.4, ls="--", label="true future")
+    ax.plot([], [], color="0.3", lw=0.8, alpha=0.6, label=f"{predictions.shape[1]} forecasts")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_aspect("equal")
+    if dataset == "sdd":
+        ax.invert_yaxis()
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, ...] = ()) -> Path:
+    """Learning curves of one or more runs (label -> log.jsonl): train loss and validation score."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for label, log in logs.items():
+        rows = [json.loads(line) for line in Path(log).read_text().splitlines() if line.strip()]
+        epochs = [r["epoch"] for r in rows]
+        axes[0].plot(epochs, [r["train_loss"] for r in rows], label=label)
+        val_keys = keys or tuple(k for k in ("val_recon_ade", "val_loss") if any(k in r for r in rows))
+        for key in val_keys:
+            pts = [(r["epoch"], r[key]) for r in rows if key in r]
+            if pts:
+                axes[1].plot(*zip(*pts), marker=".", label=f"{label} {key}")
+    axes[0].set(xlabel="epoch", ylabel="training loss", yscale="log")
+    axes[1].set(xlabel="epoch", ylabel="validation")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

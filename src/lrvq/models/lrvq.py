@@ -1,0 +1,131 @@
+"""The whole forecaster: a frozen stage-1 VQ-VAE plus the stage-2 code prior.
+
+Training (``forward``): the true future is encoded to its codes by the frozen VQ-VAE, noised
+to a random diffusion step, and the denoiser learns to recover it (VQ-Diffusion loss).
+Generation (``sample``): the past is encoded once per scene, S guesses per scene run the
+reverse diffusion together as one batch, and the codes are looked up in that scene's
+conditioned codebook and decoded. One checkpoint holds both networks, so a forecaster is one
+file.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from lrvq.diffusion import MaskAndReplaceDiffusion
+from lrvq.models.blocks import AgentLayout
+from lrvq.models.prior import CodeDenoiser
+from lrvq.models.vqvae import VQVAE
+
+
+class LRVQ(nn.Module):
+    def __init__(self, vqvae: VQVAE, prior_cfg, lambda_xi: float):
+        super().__init__()
+        self.vqvae = vqvae.eval()
+        for p in self.vqvae.parameters():
+            p.requires_grad_(False)
+        C = vqvae.codebook_size
+        self.diffusion = MaskAndReplaceDiffusion(num_classes=C, steps=prior_cfg.steps, schedule=prior_cfg.schedule)
+        self.denoiser = CodeDenoiser(C, vqvae.future_len, vqvae.cfg.d_model, prior_cfg)
+        self.aux_weight = prior_cfg.aux_weight
+        self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.vqvae.eval()  # frozen: no dropout, ever
+        return self
+
+    @torch.no_grad()
+    def encode(self, past: Tensor, future: Tensor, agent_mask: Tensor) -> dict[str, Tensor]:
+        """Posterior codes of the true futures (the prior's targets), with h_ctx and e_c."""
+        return self.vqvae.encode_codes(past, future, agent_mask, float(self.lambda_xi))
+
+    def forward(self, batch, t: Tensor | None = None, generator: torch.Generator | None = None) -> dict[str, Tensor]:
+        """Diffusion loss on a batch at random steps t (B,) (one step per scene).
+
+        Returns dict(loss, acc): acc = fraction of real tokens whose argmax x0 prediction is
+        the posterior code.
+        """
+        enc = self.encode(batch.past, batch.future, batch.agent_mask)
+        codes, mask = enc["codes"], batch.agent_mask
+        B = codes.shape[0]
+        if t is None:
+            t = torch.randint(1, self.diffusion.steps + 1, (B,), device=codes.device, generator=generator)
+        x_t = self.diffusion.q_sample(codes, t, generator)
+        logits = self.denoiser(x_t, t, enc["h_ctx"], mask)  # (B, A, T, C)
+        weight = mask[:, :, None].expand_as(codes)
+        loss = self.diffusion.loss(logits, codes, x_t, t, aux_weight=self.aux_weight, weight=weight)
+        with torch.no_grad():
+            hit = (logits.argmax(-1) == codes) & weight
+            acc = hit.sum() / weight.sum().clamp_min(1)
+        return {"loss": loss, "acc": acc}
+
+    @torch.no_grad()
+    def sample(
+        self,
+        past: Tensor,
+        agent_mask: Tensor,
+        num_samples: int,
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """S futures per agent: past (B, A, Tp, 2) -> (B, A, S, T, 2) absolute positions.
+
+        ``steps`` reverse steps (<= Psi; fewer skip steps with the exact multi-step posterior).
+        """
+        vq = self.vqvae
+        layout = AgentLayout(agent_mask)
+        B, A, S = layout.B, layout.A, num_samples
+        h = vq.encode_context(past, layout)
+        e_c = vq.codebook(h, layout, float(self.lambda_xi))
+        rep, src = layout.repeat(S)  # B*S scene copies; src: packed agent -> original agent
+        h_p = layout.pack(h)
+        x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
+        ts = self.diffusion.timesteps(steps).tolist()
+        for t, t_prev in zip(ts[:-1], ts[1:]):
+            t_vec = torch.full((rep.N,), t, dtype=torch.long, device=past.device)
+            logits = self.denoiser.forward_packed(x, t_vec, h_p, rep, memory_index=src)
+            x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
+        codes = rep.unpack(x).view(B, S, A, -1)
+        futures = vq.decode_codes(codes, e_c, h, past, layout)  # (B, S, A, T, 2)
+        return futures.permute(0, 2, 1, 3, 4)
+
+    @torch.no_grad()
+    def forecast(
+        self,
+        past: Tensor,
+        agent_mask: Tensor,
+        k: int = 20,
+        num_samples: int = 200,
+        select: str = "kmeans",
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """K predictions per agent (B, A, K, T, 2): N guesses reduced by ``select``.
+
+        ``kmeans``: the K centroids of the N guesses (the paper's protocol, N=200 -> K=20);
+        ``uniform``: K of the N at random; ``none``: N = K raw samples.
+        """
+        from lrvq.sampling import select as reduce_samples
+
+        n = k if select == "none" else num_samples
+        guesses = self.sample(past, agent_mask, n, steps=steps, generator=generator)
+        return reduce_samples(guesses, k, select, generator=generator)
+
+
+class ForecastPredictor:
+    """Adapter so the evaluation report can run a trained LRVQ like any baseline."""
+
+    stochastic = True
+
+    def __init__(self, model: LRVQ, num_samples: int = 200, select: str = "kmeans", steps: int | None = None):
+        self.model, self.num_samples, self.select, self.steps = model, num_samples, select, steps
+        self.name = f"lrvq {num_samples}->K {select}" if select != "none" else "lrvq N=K"
+
+    def predict(self, batch, k: int, generator: torch.Generator | None = None) -> Tensor:
+        return self.model.forecast(batch.past, batch.agent_mask, k, self.num_samples, self.select, self.steps, generator)
+
+    def params(self) -> dict:
+        return {"samples": self.num_samples, "select": self.select,
+                "steps": self.steps or self.model.diffusion.steps}
