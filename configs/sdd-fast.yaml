@@ -1,4 +1,6 @@
-# SDD sized for this machine (2 CPU cores): the authors' model, far fewer epochs.
+# SDD sized for this machine (2 CPU cores): the authors' model (d=64, 1 layer, 8 heads,
+# C=16, D_r=8, rank 8, batch 256 scenes), far fewer epochs than their 7000 + 3000.
+# Stage 1 takes about 10-15 min, stage 2 about 10 min on this machine.
 data:
   dataset: sdd
 model:
@@ -6,14 +8,17 @@ model:
   rank: 8
   scale: 50.0
 train:
-  epochs: 60
+  epochs: 150
   batch_size: 256
   lr: 0.001
   rotation_deg: 180.0
   val_every: 5
+  threads: 1
   out_dir: runs/sdd-fast
 prior:
-  epochs: 40
+  layers: 1
+  epochs: 100
   batch_size: 256
   lr: 0.001
   val_every: 5
+  sample_steps: 10

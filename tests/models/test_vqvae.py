@@ -133,3 +133,17 @@ def test_results_do_not_depend_on_batching():
         one = model((past[b : b + 1, real], future[b : b + 1, real], mask[b : b + 1, real]), 1.0)
         assert torch.allclose(one["recon"][0], out["recon"][b, real], atol=1e-4)
         assert torch.equal(one["codes"][0], out["codes"][b, real])
+
+
+def test_context_sees_where_neighbours_are_but_not_absolute_position():
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+    past, _, mask = _data()
+    h = model.encode_context(past, mask)
+    shifted = model.encode_context(past + torch.tensor([30.0, -7.0]), mask)
+    assert torch.allclose(h, shifted, atol=1e-4)  # translating the whole scene changes nothing
+    moved = past.clone()
+    moved[0, 1] += torch.tensor([15.0, 0.0])  # move agent 1 of scene 0 (same own motion)
+    h_moved = model.encode_context(moved, mask)
+    assert not torch.allclose(h[0, 0], h_moved[0, 0], atol=1e-4)  # agent 0 notices its neighbour
+    assert torch.allclose(h[1:], h_moved[1:], atol=1e-5)  # other scenes do not

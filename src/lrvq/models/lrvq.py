@@ -30,6 +30,7 @@ class LRVQ(nn.Module):
         self.denoiser = CodeDenoiser(C, vqvae.future_len, vqvae.cfg.d_model, prior_cfg)
         self.aux_weight = prior_cfg.aux_weight
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
+        self.chunk_agent_samples = 4096  # sampling works on groups of scenes of about this size
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -110,8 +111,33 @@ class LRVQ(nn.Module):
         from lrvq.sampling import select as reduce_samples
 
         n = k if select == "none" else num_samples
-        guesses = self.sample(past, agent_mask, n, steps=steps, generator=generator)
-        return reduce_samples(guesses, k, select, generator=generator)
+        out = past.new_zeros(*agent_mask.shape, k, self.vqvae.future_len, 2)
+        budget = self.chunk_agent_samples if past.device.type == "cpu" else 1 << 20
+        for idx in scene_chunks(agent_mask, n, budget):
+            # trim the padding slots after the chunk's last real agent (not the agent count: a
+            # mask need not be packed first, e.g. [1, 0, 1])
+            slots = agent_mask[idx].any(0).nonzero()
+            if not len(slots):  # no real agent in these scenes: nothing to forecast
+                continue
+            a = int(slots.max()) + 1
+            guesses = self.sample(past[idx, :a], agent_mask[idx, :a], n, steps=steps, generator=generator)
+            out[idx, :a] = reduce_samples(guesses, k, select, generator=generator)
+        return out
+
+
+def scene_chunks(agent_mask: Tensor, samples: int, budget: int) -> list[Tensor]:
+    """Consecutive groups of scenes holding at most ``budget`` agent-samples each (at least one
+    scene per group). Small groups keep the sampler's activations in cache: on 2 CPU cores a
+    pass over ~2-4k agent-samples costs half as much per sample as one over 20k."""
+    load = agent_mask.sum(1).cpu() * samples
+    groups, start, used = [], 0, 0
+    for i, x in enumerate(load.tolist()):
+        if used and used + x > budget:
+            groups.append(torch.arange(start, i))
+            start, used = i, 0
+        used += x
+    groups.append(torch.arange(start, len(load)))
+    return [g.to(agent_mask.device) for g in groups if len(g)]
 
 
 class ForecastPredictor:

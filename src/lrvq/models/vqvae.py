@@ -5,7 +5,9 @@ divided by ``scale``. Networks (all pre-norm social-temporal transformer blocks,
 per network, see :mod:`lrvq.models.blocks`):
 
 * context encoder ``E_ctx``: Linear embedding of (relative position, velocity) of the past,
-  learned temporal encoding, social-temporal blocks, LayerNorm -> ``h_ctx`` (B, A, Tp, d);
+  plus an embedding of the agent's offset from the scene centre (so the social attention knows
+  where the neighbours are; the per-agent frames alone hide it), learned temporal encoding,
+  social-temporal blocks, LayerNorm -> ``h_ctx`` (B, A, Tp, d);
 * posterior encoder ``E``: the same embedding of the future, then per layer a social-temporal
   block and a cross-attention block from the future tokens to the agent's ``h_ctx``, LayerNorm,
   Linear to ``D_r`` -> ``z`` (B, A, T, D_r);
@@ -97,6 +99,7 @@ class VQVAE(nn.Module):
 
         # context encoder
         self.ctx_embed = nn.Linear(4, d)
+        self.ctx_where = nn.Linear(2, d)  # agent's offset from the scene centre
         self.ctx_pos = TemporalEncoding(d, past_len, pos)
         self.ctx_blocks = nn.ModuleList(st() for _ in range(L))
         self.ctx_norm = nn.LayerNorm(d)
@@ -130,8 +133,16 @@ class VQVAE(nn.Module):
         return (past_p - last) / self.scale, last
 
     def _context_packed(self, past_p: Tensor, layout: AgentLayout) -> Tensor:
-        rel, _ = self._normalise_past(past_p)
+        rel, last = self._normalise_past(past_p)
         x = self.ctx_pos(self.ctx_embed(trajectory_features(rel)))
+        # Each agent's own frame hides where its neighbours are; tell every agent its offset from
+        # the scene's centre (mean last position of the scene's real agents) so that the social
+        # attention can reason about relative positions. Invariant to translating the scene.
+        last = last[:, 0]
+        sums = last.new_zeros(layout.B, 2).index_add_(0, layout.scene, last)
+        counts = torch.bincount(layout.scene, minlength=layout.B).clamp_min(1).unsqueeze(1)
+        offset = (last - (sums / counts).index_select(0, layout.scene)) / self.scale
+        x = x + self.ctx_where(offset).unsqueeze(1)
         for block in self.ctx_blocks:
             x = block(x, layout)
         return self.ctx_norm(x)
