@@ -44,7 +44,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    errors: list[type[BaseException]] = [UsageError, ValueError, FileNotFoundError, KeyError]
+    # FileExistsError: ``train`` into a folder that already holds a run, without --resume
+    errors: list[type[BaseException]] = [UsageError, ValueError, FileNotFoundError, FileExistsError, KeyError]
     try:
         from lrvq.data import DataError
 

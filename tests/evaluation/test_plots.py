@@ -1,0 +1,51 @@
+"""Plots: scene pictures (with court / field outlines) and learning curves, as PNG files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from lrvq.evaluation.plots import plot_curves, plot_scene
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(path):
+    data = path.read_bytes()
+    return data[:8] == PNG and len(data) > 1024
+
+
+def _scene(seed=0, A=3, K=2, offset=(0.0, 0.0)):
+    rng = np.random.default_rng(seed)
+    past = np.cumsum(rng.normal(size=(A, 8, 2)), 1) + np.asarray(offset)
+    future = past[:, -1:] + np.cumsum(rng.normal(size=(A, 12, 2)), 1)
+    pred = future[:, None] + rng.normal(size=(A, K, 12, 2))
+    mask = np.array([True] * (A - 1) + [False])
+    return past, future, pred, mask
+
+
+@pytest.mark.parametrize("dataset, offset", [("sdd", (500.0, 300.0)), ("nba-cle", (14.0, 7.0)), ("nfl", (50.0, 25.0))])
+def test_plot_scene_writes_a_png(tmp_path, dataset, offset):
+    past, future, pred, mask = _scene(offset=offset)
+    path = plot_scene(past, future, pred, mask, dataset, tmp_path / "sub" / f"{dataset}.png", title=dataset)
+    assert path == tmp_path / "sub" / f"{dataset}.png"
+    assert _is_png(path)
+
+
+def test_plot_scene_accepts_tensors(tmp_path):
+    torch = pytest.importorskip("torch")
+    past, future, pred, mask = (torch.as_tensor(x) for x in _scene())
+    assert _is_png(plot_scene(past.float(), future.float(), pred.float(), mask, "csv:x", tmp_path / "t.png"))
+
+
+def test_plot_curves_writes_a_png(tmp_path):
+    logs = {}
+    for name, key in (("vq", "val_recon_ade"), ("prior", "val_loss")):
+        log = tmp_path / name / "log.jsonl"
+        log.parent.mkdir()
+        rows = [{"epoch": e, "train_loss": 1.0 / e, **({key: 2.0 / e} if e % 2 == 0 else {})} for e in range(1, 6)]
+        log.write_text("".join(json.dumps(r) + "\n" for r in rows) + "\n")  # a trailing blank line
+        logs[name] = log
+    path = plot_curves(logs, tmp_path / "curves" / "c.png")
+    assert _is_png(path)
+    assert _is_png(plot_curves({"vq": logs["vq"]}, tmp_path / "k.png", keys=("val_recon_ade",)))

@@ -1,0 +1,138 @@
+"""LRVQ: frozen VQ-VAE + code prior (training loss, sampling, forecasting, chunking)."""
+
+import pytest
+import torch
+
+from lrvq.models.lrvq import LRVQ, ForecastPredictor, scene_chunks
+from lrvq.models.vqvae import VQVAE
+from tests.synthetic import INFO, scenes, tiny_config
+
+torch.set_num_threads(1)
+
+T = INFO.future_len
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    cfg = tiny_config()
+    vq = VQVAE(cfg.model, INFO.past_len, INFO.future_len, INFO.scale)
+    return LRVQ(vq, cfg.prior, 1.0)
+
+
+def _batch(n=4, seed=0):
+    return scenes(n, max_agents=3, seed=seed).scenes
+
+
+def test_forward_loss_acc_and_frozen_vqvae():
+    model = _model().train()
+    batch = _batch()
+    out = model(batch, generator=torch.Generator().manual_seed(0))
+    assert out["loss"].dim() == 0 and torch.isfinite(out["loss"])
+    assert 0.0 <= float(out["acc"]) <= 1.0
+    out["loss"].backward()
+    assert all(not p.requires_grad and p.grad is None for p in model.vqvae.parameters())
+    grads = [p.grad for p in model.denoiser.parameters()]
+    assert all(g is not None for g in grads)
+    assert any(g.abs().sum() > 0 for g in grads)
+    assert not model.vqvae.training  # train() keeps the frozen VQ-VAE in eval mode
+
+
+def test_forward_with_fixed_steps_is_deterministic():
+    model = _model().eval()
+    batch = _batch()
+    t = torch.tensor([1, 3, 5, 10])
+    a = model(batch, t=t, generator=torch.Generator().manual_seed(1))
+    b = model(batch, t=t, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(a["loss"], b["loss"]) and torch.equal(a["acc"], b["acc"])
+
+
+def test_sample_shape_and_seeding():
+    model = _model().eval()
+    batch = _batch()
+    B, A = batch.agent_mask.shape
+
+    def run(seed, steps=None):
+        return model.sample(batch.past, batch.agent_mask, 3, steps=steps, generator=torch.Generator().manual_seed(seed))
+
+    a, b, c = run(0), run(0), run(1)
+    assert a.shape == (B, A, 3, T, 2) and torch.isfinite(a).all()
+    assert torch.equal(a, b)
+    assert not torch.equal(a[batch.agent_mask], c[batch.agent_mask])
+    few = run(0, steps=3)  # fewer reverse steps than Psi = 10
+    assert few.shape == (B, A, 3, T, 2) and torch.isfinite(few).all()
+    with pytest.raises(ValueError):
+        run(0, steps=model.diffusion.steps + 1)
+
+
+@pytest.mark.parametrize("select, n", [("kmeans", 6), ("uniform", 6), ("none", 2)])
+def test_forecast_shapes_per_selection(select, n):
+    model = _model().eval()
+    batch = _batch()
+    B, A = batch.agent_mask.shape
+    gen = torch.Generator().manual_seed(0)
+    out = model.forecast(batch.past, batch.agent_mask, k=2, num_samples=n, select=select, steps=2, generator=gen)
+    assert out.shape == (B, A, 2, T, 2)
+    assert torch.isfinite(out).all()
+    assert (out[~batch.agent_mask] == 0).all()
+    assert (out[batch.agent_mask].abs().sum((-1, -2)) > 0).all()
+
+
+def test_forecast_none_ignores_num_samples():
+    model = _model().eval()
+    batch = _batch()
+    out = model.forecast(batch.past, batch.agent_mask, k=3, num_samples=50, select="none", steps=2,
+                         generator=torch.Generator().manual_seed(0))
+    assert out.shape[2] == 3
+    # select none with N = K is the raw sampler output
+    ref = model.sample(batch.past, batch.agent_mask, 3, steps=2, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(out, ref)
+
+
+@pytest.mark.parametrize("budget", [1, 7, 4096])
+def test_forecast_under_any_chunk_budget(budget):
+    model = _model().eval()
+    model.chunk_agent_samples = budget
+    batch = _batch(5)
+    B, A = batch.agent_mask.shape
+    out = model.forecast(batch.past, batch.agent_mask, k=2, num_samples=3, select="uniform", steps=2,
+                         generator=torch.Generator().manual_seed(0))
+    assert out.shape == (B, A, 2, T, 2)
+    assert torch.isfinite(out).all() and (out[~batch.agent_mask] == 0).all()
+    assert (out[batch.agent_mask].abs().sum((-1, -2)) > 0).all()
+
+
+def test_scene_chunks_partition_in_order_within_budget():
+    mask = torch.tensor([[1, 1, 0], [1, 0, 0], [1, 1, 1], [1, 0, 0], [1, 1, 0]], dtype=torch.bool)
+    loads = mask.sum(1) * 2  # 4, 2, 6, 2, 4 agent-samples
+    for budget in (1, 4, 6, 8, 100):
+        groups = scene_chunks(mask, 2, budget)
+        assert torch.equal(torch.cat(groups), torch.arange(5))  # all scenes, in order, once
+        for g in groups:
+            assert len(g) >= 1
+            assert torch.equal(g, torch.arange(int(g[0]), int(g[-1]) + 1))  # consecutive
+            assert len(g) == 1 or int(loads[g].sum()) <= budget
+    assert len(scene_chunks(mask, 2, 1)) == 5  # over budget: one scene per group
+    assert len(scene_chunks(mask, 2, 100)) == 1
+    assert [g.tolist() for g in scene_chunks(mask, 2, 8)] == [[0, 1], [2, 3], [4]]
+
+
+def test_forecast_predictor_adapter():
+    model = _model().eval()
+    batch = _batch()
+    p = ForecastPredictor(model, num_samples=4, select="kmeans", steps=2)
+    out = p.predict(batch, 2, generator=torch.Generator().manual_seed(0))
+    assert out.shape == (*batch.agent_mask.shape, 2, T, 2)
+    assert p.params() == {"samples": 4, "select": "kmeans", "steps": 2}
+    assert ForecastPredictor(model, select="none").params()["steps"] == model.diffusion.steps
+
+
+@pytest.mark.parametrize("budget", [1, 4096])
+def test_forecast_with_gaps_in_the_agent_mask(budget):
+    """Real agents need not come first in their scene: none may be dropped by the chunk trim."""
+    model = _model().eval()
+    model.chunk_agent_samples = budget
+    batch = _batch()
+    mask = torch.tensor([[1, 0, 1], [0, 1, 0], [1, 1, 1], [0, 0, 1]], dtype=torch.bool)
+    out = model.forecast(batch.past, mask, k=2, num_samples=3, select="uniform", steps=2,
+                         generator=torch.Generator().manual_seed(0))
+    assert (out[mask].abs().sum((-1, -2, -3)) > 0).all()

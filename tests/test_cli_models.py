@@ -1,0 +1,182 @@
+"""The model commands end to end on a synthetic ``csv:`` dataset: train, evaluate, predict, plot, fit."""
+
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import yaml
+
+from lrvq import cli
+
+torch.set_num_threads(1)
+
+# tests/synthetic.py's tiny_config, as command-line overrides
+TINY = [
+    "model.d_model=16", "model.heads=2", "model.mlp_dim=32", "model.dropout=0.1",
+    "model.codebook_size=8", "model.code_dim=4", "model.rank=2",
+    "train.epochs=1", "train.batch_size=16", "train.val_every=1", "train.threads=1",
+    "prior.d_model=16", "prior.heads=2", "prior.mlp_dim=32", "prior.layers=1", "prior.steps=10",
+    "prior.epochs=1", "prior.batch_size=16", "prior.val_every=1",
+]
+FRAMES = 30  # frame step 1; windows of 8 + 12 frames: 11 per scene
+
+
+def _write_tracks(path, scenes=3, agents=3, frames=FRAMES, seed=0):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s in range(scenes):
+        for a in range(agents):
+            xy = rng.normal(size=2) * 3 + np.cumsum(rng.normal(size=(frames, 2)) * 0.3 + 0.2, 0)
+            rows += [(f, f"p{a}", x, y, f"s{s}") for f, (x, y) in enumerate(xy)]
+    pd.DataFrame(rows, columns=["frame", "agent_id", "x", "y", "scene"]).to_csv(path, index=False)
+    return path
+
+
+def _main(*args):
+    return cli.main([str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LRVQ_CACHE", str(root / "cache"))
+        mp.delenv("LRVQ_DEBUG", raising=False)
+        yield root, _write_tracks(root / "tracks.csv")
+
+
+@pytest.fixture(scope="module")
+def runs(env):
+    """Stage 1 then stage 2 through the CLI (overrides after the options)."""
+    root, csv = env
+    data = f"data.dataset=csv:{csv}"
+    assert _main("train", "vqvae", "--out", root / "vq", "--no-progress", data, *TINY) == 0
+    assert _main("train", "prior", "--vqvae", root / "vq" / "best.safetensors", "--out", root / "prior",
+                 "--no-progress", data, *TINY) == 0
+    return root, csv
+
+
+def test_training_writes_both_runs(runs):
+    root, _ = runs
+    for run in ("vq", "prior"):
+        assert (root / run / "best.safetensors").is_file() and (root / run / "last.safetensors").is_file()
+        rows = [json.loads(x) for x in (root / run / "log.jsonl").read_text().splitlines()]
+        assert [r["epoch"] for r in rows] == [1]
+    assert "val_recon_ade" in rows[0] or "val_loss" in rows[0]
+
+
+def test_evaluate_forecaster(runs, capsys):
+    root, csv = runs
+    out = root / "res.json"
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--no-progress", "--output", out) == 0
+    r = json.loads(out.read_text())
+    assert r["k"] == 3 and r["num_scenes"] == 33 and r["num_agents"] == 99
+    for h in r["horizons"].values():
+        assert set(h) >= {"ade", "fde", "joint_ade", "joint_fde"}
+        assert all(np.isfinite(v) and v >= 0 for v in h.values())
+    prior = r["extra"]["prior"]
+    assert 0.0 <= prior["acc"] <= 1.0 and 0.0 <= prior["acc_masked"] <= 1.0
+    assert r["extra"]["params"] == {"samples": 6, "select": "kmeans", "steps": 2}
+    assert "prior code accuracy" in capsys.readouterr().out
+
+
+def test_evaluate_reconstruction(runs, capsys):
+    root, _ = runs
+    out = root / "recon.json"
+    # the dataset defaults to the checkpoint's own
+    assert _main("evaluate", "--checkpoint", root / "vq" / "best.safetensors", "--reconstruct",
+                 "--limit", 5, "--no-progress", "--output", out) == 0
+    r = json.loads(out.read_text())
+    assert r["num_scenes"] == 5 and r["metrics"]["recon_ade"] >= 0
+    assert "recon_ade" in capsys.readouterr().out
+    # a stage-2 checkpoint with --reconstruct reports its VQ-VAE
+    assert _main("evaluate", "--checkpoint", root / "prior", "--reconstruct", "--limit", 5, "--output", out) == 0
+    assert json.loads(out.read_text())["metrics"]["recon_ade"] == pytest.approx(r["metrics"]["recon_ade"])
+
+
+def test_predict(runs, capsys):
+    root, csv = runs
+    out = root / "pred.csv"
+    assert _main("predict", "--checkpoint", root / "prior" / "best.safetensors", "--input", csv,
+                 "--output", out, "--k", 3, "--samples", 6, "--steps", 2, "--no-progress") == 0
+    table = pd.read_csv(out)
+    assert len(table) == 3 * 3 * 3 * 12  # latest window of 3 scenes x 3 agents x K x T
+    assert (table["obs_end_frame"] == FRAMES - 1).all()
+    assert (table["frame"] == table["obs_end_frame"] + table["step"]).all()
+    assert f"{len(table)} rows (9 agent-windows" in capsys.readouterr().out
+
+
+def test_plots(runs):
+    root, _ = runs
+    png = root / "scene.png"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--k", 3, "--samples", 6,
+                 "--steps", 2, "--output", png) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, 2, "--k", 2, "--samples", 4,
+                 "--steps", 2, "--output", root / "many.png") == 0
+    assert (root / "many_0.png").is_file() and (root / "many_2.png").is_file()
+    curves = root / "c.png"
+    assert _main("plot", "--log", f"run={root / 'vq' / 'log.jsonl'}", str(root / "prior" / "log.jsonl"),
+                 "--output", curves) == 0
+    assert curves.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_plot_bad_scene_index(runs, capsys):
+    root, _ = runs
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 999, "--output", root / "x.png") == 2
+    assert "scene index 999" in capsys.readouterr().err
+
+
+def test_rerun_needs_resume_and_resume_keeps_a_finished_run(runs, capsys):
+    root, csv = runs
+    data = f"data.dataset=csv:{csv}"
+    last = root / "vq" / "last.safetensors"
+    before = (last.stat().st_mtime_ns, last.read_bytes())
+    capsys.readouterr()
+    assert _main("train", "vqvae", "--out", root / "vq", "--no-progress", data, *TINY) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lrvq: error:") and "--resume" in err and len(err.strip().splitlines()) == 1
+    assert _main("train", "vqvae", "--out", root / "vq", "--resume", "--no-progress", data, *TINY) == 0
+    assert "already finished 1 epochs; kept" in capsys.readouterr().out
+    assert (last.stat().st_mtime_ns, last.read_bytes()) == before
+
+
+def test_config_errors_exit_2(env, capsys):
+    root, csv = env
+    out = root / "bad"
+    assert _main("train", "vqvae", "--out", out, f"data.dataset=csv:{csv}", "train.nope=1") == 2
+    assert "unknown config key 'train.nope'" in capsys.readouterr().err
+    assert not out.exists()
+    assert _main("train", "prior", "--out", out, f"data.dataset=csv:{csv}", *TINY) == 2
+    assert "--vqvae" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        _main("train", "vqvae", "--out", out, "--bogus")
+    assert e.value.code == 2
+
+
+def test_fit_end_to_end_and_resume(env, capsys):
+    root, csv = env
+    nested = {}
+    for item in TINY:
+        key, value = item.split("=", 1)
+        section, name = key.split(".")
+        nested.setdefault(section, {})[name] = yaml.safe_load(value)
+    nested["data"] = {"dataset": f"csv:{csv}"}
+    nested["prior"].update(samples=6, k=3, select="uniform")
+    (root / "fit.yaml").write_text(yaml.safe_dump(nested))
+    out = root / "fit"
+    assert _main("fit", "--config", root / "fit.yaml", "--out", out, "--eval-limit", 2, "--steps", 2, "--no-progress") == 0
+    r = json.loads((out / "results.json").read_text())
+    assert r["num_scenes"] == 2 and r["k"] == 3 and r["extra"]["params"]["steps"] == 2
+    assert (out / "vqvae" / "best.safetensors").is_file() and (out / "prior" / "best.safetensors").is_file()
+    capsys.readouterr()
+    stamp = os.stat(out / "prior" / "last.safetensors").st_mtime_ns
+    assert _main("fit", "--config", root / "fit.yaml", "--out", out, "--eval-limit", 2, "--steps", 2, "--no-progress") == 0
+    text = capsys.readouterr().out
+    assert text.count("already finished") == 2
+    assert os.stat(out / "prior" / "last.safetensors").st_mtime_ns == stamp
+    assert json.loads((out / "results.json").read_text())["horizons"] == r["horizons"]  # seeded
