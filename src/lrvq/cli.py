@@ -260,6 +260,8 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
 
     settings = stage.settings()
     last = Path(out) / "last.safetensors"
+    if last.exists() and not resume:
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
     if resume and last.exists():
         state = read_checkpoint(last)[1]["train_state"]
         if state["epoch"] >= settings.epochs:

@@ -1,7 +1,6 @@
 import os
 import re
 
-import numpy as np
 import pytest
 
 from lrvq.data import DataError, load_dataset, load_tracks_csv

@@ -12,17 +12,22 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from lrvq.files import atomic_write
+
 from .paths import cache_dir
 
 FINGERPRINT_KEY = "__fingerprint__"
+
+
+def _savez(tmp: str, arrays: dict) -> None:
+    with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a path
+        np.savez(f, **arrays)
 
 
 def fingerprint(sources: list[Path]) -> np.ndarray:
@@ -70,15 +75,7 @@ def cached_arrays(
             pass  # unreadable entry: rebuild it
     arrays = build()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays, **{FINGERPRINT_KEY: fp})
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(path, lambda tmp: _savez(tmp, {**arrays, FINGERPRINT_KEY: fp}))
     except OSError as e:
         warnings.warn(f"could not write cache entry {path}: {e}", stacklevel=2)
     return arrays

@@ -10,8 +10,6 @@ frame number the forecast position is for (``obs_end_frame + step * frame_step``
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lrvq.data import load_tracks_csv
+from lrvq.files import atomic_write
 
 
 def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
@@ -71,14 +70,5 @@ def forecast_csv(
             "y": xy[..., 1].reshape(-1),
         }))
     table = pd.concat(parts, ignore_index=True)
-    output_path = Path(output_path)
-    output_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{output_path.name}.", suffix=".tmp", dir=output_path.parent)
-    os.close(fd)
-    try:
-        table.to_csv(tmp, index=False)
-        os.replace(tmp, output_path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False))
     return table

@@ -14,8 +14,6 @@ How each number is averaged is stated in :mod:`lrvq.metrics` (and copied into
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Protocol, Sequence
@@ -24,6 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lrvq.data.batch import SceneBatch, SceneSet
+from lrvq.files import write_json_atomic
 from lrvq.metrics import PROTOCOL, MetricAccumulator
 
 
@@ -124,22 +123,8 @@ def format_table(results: dict[str, Any] | Sequence[dict[str, Any]]) -> str:
 
 
 def write_json(results: dict[str, Any], path: str | Path) -> Path:
-    """Write ``results`` to ``path`` atomically (temp file in the same folder + os.replace),
-    so a crash never leaves a half-written results file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(results, f, indent=2, allow_nan=True)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``results`` to ``path`` atomically: a crash never leaves a half-written file."""
+    return write_json_atomic(path, results)
 
 
 def read_json(path: str | Path) -> dict[str, Any]:

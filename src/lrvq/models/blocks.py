@@ -106,10 +106,10 @@ class AgentLayout:
             counts = self.agent_mask.sum(1)
             multi = counts >= 2
             if bool(multi.all()):
-                rows, sub_mask, all_multi = None, self.agent_mask, True
+                rows, sub_mask, _all_multi = None, self.agent_mask, True
             else:
                 rows = multi.index_select(0, self.scene).nonzero().squeeze(1)  # packed rows
-                sub_mask, all_multi = self.agent_mask[multi], False
+                sub_mask, _all_multi = self.agent_mask[multi], False
             m = sub_mask.shape[0]
             slot = self.index.new_empty(0)
             if m:
@@ -217,7 +217,7 @@ class MultiHeadAttention(nn.Module):
             return self.out(F.linear(x, w[2 * d :], b[2 * d :]))
         rows = so["rows"]
         if rows is None:
-            sel = qkv = self.qkv(x)
+            sel = self.qkv(x)
         else:
             sel = self.qkv(x.index_select(0, rows))
         grid, mask = layout.social_grid(L)

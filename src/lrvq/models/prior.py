@@ -14,7 +14,6 @@ per scene without re-encoding the past).
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor, nn
 
 from .blocks import AgentLayout, CrossAttentionBlock, SocialTemporalBlock, TemporalEncoding, as_layout, sinusoidal_encoding

@@ -12,9 +12,7 @@ leaves either the old checkpoint or the new one, never a torn file.
 from __future__ import annotations
 
 import json
-import os
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,29 +21,9 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from lrvq.files import atomic_write, write_json_atomic
+
 META_KEY = "lrvq"
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_json_atomic(path: str | Path, obj: Any) -> None:
-    def write(tmp: str) -> None:
-        Path(tmp).write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
-
-    _atomic_write(Path(path), write)
 
 
 def rng_state() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -90,7 +68,7 @@ def save_checkpoint(
         tensors.update(rng_tensors)
         meta["rng"] = rng_plain
     text = json.dumps(meta)
-    _atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata={META_KEY: text}))
+    atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata={META_KEY: text}))
     write_json_atomic(path.with_suffix(".json"), {k: v for k, v in meta.items() if k != "rng"})
 
 
