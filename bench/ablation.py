@@ -1,0 +1,144 @@
+"""The paper's ablations at equal budget, several seeds: writes each table as Markdown.
+
+Table 1: static vs full-rank vs low-rank codebook (ADE/FDE of K=20 at the last horizon,
+200 -> 20 k-means), plus uniform selection for the low-rank model (k-means vs uniform).
+Table 2: rank r of the low-rank codebook (reconstruction ADE of stage 1, code accuracy of the
+prior, ADE/FDE). Every run is ``lrvq fit`` with overrides, so an interrupted table resumes
+where it stopped when rerun. Runs go in parallel, one thread each.
+
+    python bench/ablation.py --config configs/sdd-fast.yaml --table 1 --seeds 0 1 2 \
+        --epochs 20 --prior-epochs 15 --eval-limit 400 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+VARIANTS = {
+    1: {"static": ["model.codebook=static"], "full_rank": ["model.codebook=full_rank"],
+        "low_rank": ["model.codebook=low_rank"]},
+    2: {"rank4": ["model.codebook=low_rank", "model.rank=4"], "rank8": ["model.codebook=low_rank", "model.rank=8"],
+        "rank16": ["model.codebook=low_rank", "model.rank=16"]},
+}
+
+
+def lrvq(*args: str) -> list[str]:
+    return [sys.executable, "-m", "lrvq.cli", *args]
+
+
+def run(cmd: list[str], log: Path) -> None:
+    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE")
+    with open(log, "a") as f:
+        subprocess.run(cmd, check=True, stdout=f, stderr=subprocess.STDOUT, env=env)
+
+
+def folder(args, overrides: list[str]) -> str:
+    """Run folder named by what the run is, so Table 2's default rank reuses Table 1's run."""
+    from lrvq.config import Config
+
+    m = Config.load(args.config, overrides).model
+    return m.codebook if m.codebook != "low_rank" else f"low_rank_r{m.rank}"
+
+
+def one(args, name: str, overrides: list[str], seed: int) -> dict:
+    out = Path(args.out) / f"{folder(args, overrides)}-s{seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
+              "train.threads=1", *overrides]
+    start = time.time()
+    if not (out / "results.json").exists():
+        run(lrvq("fit", "--config", args.config, "--out", str(out), "--no-progress", "--steps", str(args.steps),
+                 *(["--eval-limit", str(args.eval_limit)] if args.eval_limit else []), *common), out / "run.log")
+    res = json.loads((out / "results.json").read_text())
+    row = {"name": name, "seed": seed, "seconds": round(time.time() - start, 1), "results": res}
+    if args.table == 1 and name == "low_rank":
+        uni = out / "results_uniform.json"
+        if not uni.exists():
+            params = res["extra"]["params"]
+            run(lrvq("evaluate", "--checkpoint", str(out / "prior"), "--select", "uniform", "--steps", str(args.steps),
+                     "--samples", str(params["samples"]), "--k", str(res["k"]),
+                     "--seed", str(seed), "--no-progress", "--threads", "1", "--output", str(uni),
+                     *(["--limit", str(args.eval_limit)] if args.eval_limit else [])), out / "run.log")
+        row["uniform"] = json.loads(uni.read_text())
+    return row
+
+
+def mean_std(xs: list[float]) -> str:
+    if len(xs) == 1:
+        return f"{xs[0]:.3f}"
+    return f"{statistics.mean(xs):.3f} ± {statistics.stdev(xs):.3f}"
+
+
+def table(args, rows: list[dict]) -> str:
+    first = rows[0]["results"]
+    h = max(first["horizons"], key=float)
+    unit = first["unit"]
+    lines = [
+        f"Dataset `{first['dataset']}`, test split ({'first ' + str(args.eval_limit) + ' scenes, ' if args.eval_limit else ''}"
+        f"{first['num_agents']} agents), {len({r['seed'] for r in rows})} seeds (mean ± std), budget "
+        f"{args.epochs} + {args.prior_epochs} epochs, {args.steps} reverse steps, K = {first['k']} of "
+        f"N = {first['extra']['params']['samples']} ({first['extra']['params']['select']}). "
+        f"Per-agent minADE/minFDE at {h} s in {unit}.",
+        "",
+    ]
+    names = list(dict.fromkeys(r["name"] for r in rows))
+    if args.table == 1:
+        lines += ["| codebook | ADE | FDE | joint ADE | recon ADE |", "|---|---|---|---|---|"]
+    else:
+        lines += ["| rank | recon ADE | code acc. (from all-[MASK]) | code acc. (random step) | ADE | FDE |",
+                  "|---|---|---|---|---|---|"]
+    for name in names:
+        rs = [r for r in rows if r["name"] == name]
+        get = lambda key: [r["results"]["horizons"][h][key] for r in rs]  # noqa: E731
+        rec = [r["results"]["extra"]["reconstruction"]["recon_ade"] for r in rs]
+        if args.table == 1:
+            lines.append(f"| {name} | {mean_std(get('ade'))} | {mean_std(get('fde'))} | {mean_std(get('joint_ade'))} | {mean_std(rec)} |")
+        else:
+            acc_m = [r["results"]["extra"]["prior"]["acc_masked"] for r in rs]
+            acc = [r["results"]["extra"]["prior"]["acc"] for r in rs]
+            lines.append(f"| {name[4:]} | {mean_std(rec)} | {mean_std(acc_m)} | {mean_std(acc)} | {mean_std(get('ade'))} | {mean_std(get('fde'))} |")
+    if args.table == 1:
+        uni = [r for r in rows if "uniform" in r]
+        if uni:
+            u_ade = [r["uniform"]["horizons"][h]["ade"] for r in uni]
+            u_fde = [r["uniform"]["horizons"][h]["fde"] for r in uni]
+            lines.append(f"| low_rank, uniform {first['k']} of {first['extra']['params']['samples']} | {mean_std(u_ade)} | {mean_std(u_fde)} | "
+                         f"{mean_std([r['uniform']['horizons'][h]['joint_ade'] for r in uni])} | |")
+    lines += ["", "Command: `python bench/ablation.py " + " ".join(sys.argv[1:]) + "`"]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", required=True)
+    p.add_argument("--table", type=int, choices=(1, 2), required=True)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--prior-epochs", type=int, default=15)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--eval-limit", type=int, default=None)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", default=None, help="runs folder (default: runs/ablation/<config name>)")
+    p.add_argument("--markdown", default=None, help="table file (default: docs/ablation_<config>_table<N>.md)")
+    args = p.parse_args()
+    stem = Path(args.config).stem
+    args.out = args.out or f"runs/ablation/{stem}"
+    args.markdown = args.markdown or f"docs/ablation_{stem}_table{args.table}.md"
+    jobs = [(name, ov, seed) for seed in args.seeds for name, ov in VARIANTS[args.table].items()]
+    with ThreadPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(lambda j: one(args, *j), jobs))
+    text = table(args, rows)
+    Path(args.markdown).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
