@@ -1,24 +1,8 @@
-"""Shared fixtures: every test gets its own cache folder; real-data tests skip without data."""
+"""Data-test fixtures (the private cache and ``real_data`` come from tests/conftest.py)."""
 
 from __future__ import annotations
 
 import pytest
-
-from lrvq.data import DataError, resolve_data_dir
-
-
-@pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("LRVQ_CACHE", str(tmp_path / "cache"))
-
-
-@pytest.fixture
-def real_data():
-    """The shared data folder, or skip."""
-    try:
-        return resolve_data_dir(None)
-    except DataError:
-        pytest.skip("shared data folder not found")
 
 
 @pytest.fixture
