@@ -109,7 +109,8 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"),
                    help="N -> K: k-means centroids, K uniform of N, or none (N = K)")
     p.add_argument("--steps", type=_positive_int, default=None,
-                   help="reverse diffusion steps (default: all Psi; fewer skip steps)")
+                   help="reverse diffusion steps (default: the checkpoint's prior.sample_steps; "
+                        "at most Psi, fewer skip steps)")
     p.add_argument("--limit", type=_positive_int, default=None,
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")

@@ -52,7 +52,7 @@ def evaluate_checkpoint(args: argparse.Namespace) -> dict[str, Any]:
         predictor, scenes, args.k, dataset=dataset, method=method,
         batch_size=args.batch_size or 64, seed=args.seed, device=args.device,
         progress=not args.no_progress,
-        extra={"checkpoint": str(path), "params": predictor.params()},
+        extra={"checkpoint": str(path), "params": predictor.params(), "limit": args.limit},
     )
     with torch.no_grad():
         results["extra"]["reconstruction"] = {k: v for k, v in reconstruction_metrics(model.vqvae, scenes, float(model.lambda_xi)).items() if k != "num_agents"}

@@ -30,6 +30,7 @@ class LRVQ(nn.Module):
         self.denoiser = CodeDenoiser(C, vqvae.future_len, vqvae.cfg.d_model, prior_cfg)
         self.aux_weight = prior_cfg.aux_weight
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
+        self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         self.chunk_agent_samples = 4096  # sampling works on groups of scenes of about this size
 
     def train(self, mode: bool = True):
@@ -73,7 +74,8 @@ class LRVQ(nn.Module):
     ) -> Tensor:
         """S futures per agent: past (B, A, Tp, 2) -> (B, A, S, T, 2) absolute positions.
 
-        ``steps`` reverse steps (<= Psi; fewer skip steps with the exact multi-step posterior).
+        ``steps`` reverse steps (<= Psi; fewer skip steps with the exact multi-step posterior);
+        None: the config's ``prior.sample_steps``.
         """
         vq = self.vqvae
         layout = AgentLayout(agent_mask)
@@ -83,7 +85,7 @@ class LRVQ(nn.Module):
         rep, src = layout.repeat(S)  # B*S scene copies; src: packed agent -> original agent
         h_p = layout.pack(h)
         x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
-        ts = self.diffusion.timesteps(steps).tolist()
+        ts = self.diffusion.timesteps(steps or self.sample_steps).tolist()
         for t, t_prev in zip(ts[:-1], ts[1:]):
             t_vec = torch.full((rep.N,), t, dtype=torch.long, device=past.device)
             logits = self.denoiser.forward_packed(x, t_vec, h_p, rep, memory_index=src)
@@ -154,4 +156,4 @@ class ForecastPredictor:
 
     def params(self) -> dict:
         return {"samples": self.num_samples, "select": self.select,
-                "steps": self.steps or self.model.diffusion.steps}
+                "steps": self.steps or self.model.sample_steps}

@@ -1,0 +1,141 @@
+"""Build docs/RESULTS.md from the results files, so every number in it has a source.
+
+Sources: docs/results/*.json (written by `lrvq evaluate ... --output` and `lrvq fit`),
+docs/results/*_training.json (budgets, summarised from run logs by this script with
+--summarise-runs), bench/results/*.json (speed) and docs/ablation_*.md (bench/ablation.py).
+
+    python bench/write_results.py [--summarise-runs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+RES = Path("docs/results")
+RUNS = {  # results name -> (run folder, config)
+    "sdd": ("runs/sdd-fast", "configs/sdd-fast.yaml"),
+    "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
+    "nfl": ("runs/nfl-fast", "configs/nfl-fast.yaml"),
+    "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
+}
+PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20
+    "sdd": [("LRVQ (paper)", {"4.8": (7.86, 12.68)}), ("MID (reproduced by LRVQ)", {"4.8": (9.73, 15.32)}),
+            ("PECNet", {"4.8": (9.96, 15.88)}), ("Y-net", {"4.8": (7.85, 11.85)}), ("PPT", {"4.8": (7.03, 10.65)})],
+    "nfl": [("LRVQ (paper, 2017 season only)", {"1.0": (0.23, 0.35), "2.0": (0.53, 0.92), "3.2": (0.98, 1.68)}),
+            ("MID", {"1.0": (0.30, 0.58), "2.0": (0.71, 1.31), "3.2": (1.14, 1.92)})],
+}
+
+
+def load(name: str) -> dict | None:
+    path = RES / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def summarise_runs() -> None:
+    """Budget of each trained model (epochs, seconds) from its run logs -> *_training.json."""
+    for name, (folder, config) in RUNS.items():
+        out = {"config": config}
+        for stage in ("vqvae", "prior"):
+            log = Path(folder) / stage / "log.jsonl"
+            if not log.exists():
+                continue
+            rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+            key = "val_recon_ade" if stage == "vqvae" else "val_loss"
+            vals = [(r["epoch"], r[key]) for r in rows if key in r]
+            best = min(vals, key=lambda v: v[1]) if vals else (None, None)
+            out[stage] = {"epochs": rows[-1]["epoch"], "train_seconds": round(sum(r["seconds"] for r in rows), 1),
+                          "best_epoch": best[0], f"best_{key}": best[1]}
+        if len(out) > 1:
+            (RES / f"{name}_training.json").write_text(json.dumps(out, indent=2) + "\n")
+
+
+def cells(h: dict, keys=("ade", "fde")) -> str:
+    return f"{h[keys[0]]:.2f}/{h[keys[1]]:.2f}"
+
+
+def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
+    horizons = sorted(rows[0][1]["horizons"], key=float)
+    lines = ["| method | " + " | ".join(f"{h} s" for h in horizons) + " | joint at "
+             + horizons[-1] + " s |", "|---" * (len(horizons) + 2) + "|"]
+    for label, r in rows:
+        hs = r["horizons"]
+        lines.append(f"| {label} | " + " | ".join(cells(hs[h]) for h in horizons)
+                     + f" | {cells(hs[horizons[-1]], ('joint_ade', 'joint_fde'))} |")
+    for label, values in published:
+        lines.append(f"| *published:* {label} | " + " | ".join(
+            f"*{values[h][0]:.2f}/{values[h][1]:.2f}*" if h in values else "-" for h in horizons) + " | - |")
+    return lines
+
+
+def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str]:
+    rows = []
+    for label, name in (("lrvq, 200 -> 20 k-means", f"{key}_lrvq_kmeans"), ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
+                        ("constant velocity (1 sample)", f"baseline_{spec_name}_cv"),
+                        ("sampled constant velocity (K=20)", f"baseline_{spec_name}_cv-sampled")):
+        r = load(name)
+        if r is not None:
+            rows.append((label, r))
+    if not rows or load(f"{key}_lrvq_kmeans") is None:
+        return []
+    main = load(f"{key}_lrvq_kmeans")
+    lines = [f"## {title}", "", note, "",
+             f"Test split: {main['num_agents']} agents in {main['num_scenes']} scenes"
+             f"{' (a subset: the first scenes of the split)' if main['extra'].get('limit') else ''}; "
+             f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}.", ""]
+    lines += method_table(rows, PUBLISHED.get(key, []))
+    rec, prior = main["extra"]["reconstruction"], main["extra"]["prior"]
+    lines += ["", f"Stage 1 reconstruction on test: ADE {rec['recon_ade']:.3f} / FDE {rec['recon_fde']:.3f} {main['unit']}, "
+              f"codebook perplexity {rec['perplexity']:.2f}, codewords used {rec['usage']:.0%}. Prior code accuracy: "
+              f"{prior['acc_masked']:.3f} from all-[MASK] (the context alone), {prior['acc']:.3f} at random steps.", ""]
+    t = load(f"{key}_training")
+    if t:
+        lines.append(f"Budget: `{t['config']}`; stage 1 {t['vqvae']['epochs']} epochs "
+                     f"({t['vqvae']['train_seconds'] / 60:.1f} min of training loop, best epoch {t['vqvae']['best_epoch']}), "
+                     f"stage 2 {t['prior']['epochs']} epochs ({t['prior']['train_seconds'] / 60:.1f} min, best epoch "
+                     f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs on the second core.")
+        lines.append("")
+    lines.append(f"Commands: `lrvq fit --config {t['config'] if t else '...'}`; the uniform row: "
+                 f"`lrvq evaluate --checkpoint {main['extra']['checkpoint']} --select uniform --steps {main['extra']['params']['steps']}`; "
+                 f"baselines: `lrvq evaluate --dataset {spec_name.replace('-', ':') if spec_name.startswith('ethucy') else spec_name} --method cv|cv-sampled --k 20`.")
+    return lines + [""]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--summarise-runs", action="store_true", help="refresh *_training.json from runs/")
+    p.add_argument("--output", default="docs/RESULTS.md")
+    args = p.parse_args()
+    if args.summarise_runs:
+        summarise_runs()
+    head = Path("docs/results_intro.md").read_text()
+    out = [head]
+    out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
+    out += dataset_section("NFL (metres)", "nfl", "nfl",
+                           "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "
+                           "the 2017 season only, so the published numbers are a rough reference.")
+    out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
+                           "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
+                           "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
+    base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
+            "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
+    for f in sorted(RES.glob("baseline_*_cv.json")):
+        cv = json.loads(f.read_text())
+        sc = load(f.stem + "-sampled")
+        h = max(cv["horizons"], key=float)
+        base.append(f"| {cv['dataset']} | {cv['unit']} | {cells(cv['horizons'][h])} | "
+                    f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], ('joint_ade', 'joint_fde')) if sc else '-'} |")
+    out += base + ["", "Command: `lrvq evaluate --dataset D --method cv` and `--method cv-sampled --k 20` "
+                   "(noise scales fitted on the fit split).", ""]
+    for md in sorted(Path("docs").glob("ablation_*.md")):
+        out += [f"## Ablation: {md.stem.replace('ablation_', '').replace('_', ' ')}", "", md.read_text(), ""]
+    tail = Path("docs/results_outro.md")
+    if tail.exists():
+        out.append(tail.read_text())
+    Path(args.output).write_text("\n".join(out))
+    print(f"written {args.output}")
+
+
+if __name__ == "__main__":
+    main()
