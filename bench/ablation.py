@@ -54,6 +54,8 @@ def one(args, name: str, overrides: list[str], seed: int) -> dict:
     common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
               "train.threads=1", *overrides]
     start = time.time()
+    if args.collect_only and not (out / "results.json").exists():
+        return None
     if not (out / "results.json").exists():
         run(lrvq("fit", "--config", args.config, "--out", str(out), "--no-progress", "--steps", str(args.steps),
                  *(["--eval-limit", str(args.eval_limit)] if args.eval_limit else []), *common), out / "run.log")
@@ -61,6 +63,8 @@ def one(args, name: str, overrides: list[str], seed: int) -> dict:
     row = {"name": name, "seed": seed, "seconds": round(time.time() - start, 1), "results": res}
     if args.table == 1 and name == "low_rank":
         uni = out / "results_uniform.json"
+        if not uni.exists() and args.collect_only:
+            return row
         if not uni.exists():
             params = res["extra"]["params"]
             run(lrvq("evaluate", "--checkpoint", str(out / "prior"), "--select", "uniform", "--steps", str(args.steps),
@@ -112,7 +116,8 @@ def table(args, rows: list[dict]) -> str:
             u_fde = [r["uniform"]["horizons"][h]["fde"] for r in uni]
             lines.append(f"| low_rank, uniform {first['k']} of {first['extra']['params']['samples']} | {mean_std(u_ade)} | {mean_std(u_fde)} | "
                          f"{mean_std([r['uniform']['horizons'][h]['joint_ade'] for r in uni])} | |")
-    lines += ["", "Command: `python bench/ablation.py " + " ".join(sys.argv[1:]) + "`"]
+    argv = [a for a in sys.argv[1:] if a != "--collect-only"]
+    lines += ["", "Command: `python bench/ablation.py " + " ".join(argv) + "`"]
     return "\n".join(lines) + "\n"
 
 
@@ -127,6 +132,7 @@ def main() -> None:
     p.add_argument("--eval-limit", type=int, default=None)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default=None, help="runs folder (default: runs/ablation/<config name>)")
+    p.add_argument("--collect-only", action="store_true", help="only tabulate the runs that have finished")
     p.add_argument("--markdown", default=None, help="table file (default: docs/ablation_<config>_table<N>.md)")
     args = p.parse_args()
     stem = Path(args.config).stem
@@ -134,7 +140,9 @@ def main() -> None:
     args.markdown = args.markdown or f"docs/ablation_{stem}_table{args.table}.md"
     jobs = [(name, ov, seed) for seed in args.seeds for name, ov in VARIANTS[args.table].items()]
     with ThreadPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(lambda j: one(args, *j), jobs))
+        rows = [r for r in pool.map(lambda j: one(args, *j), jobs) if r is not None]
+    if not rows:
+        sys.exit("no finished runs to tabulate")
     text = table(args, rows)
     Path(args.markdown).write_text(text)
     print(text)
