@@ -1,4 +1,4 @@
-"""Data-parallel training under torchrun (2 CPU processes, gloo) keeps the ranks in step."""
+"""Data-parallel training of both stages under torchrun (2 CPU processes, gloo) keeps the ranks in step."""
 
 import os
 import subprocess
@@ -17,11 +17,12 @@ def test_two_process_torchrun_keeps_parameters_identical(tmp_path):
            str(ROOT / "tests" / "training" / "ddp_worker.py"), str(tmp_path)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    a, b = load_file(tmp_path / "rank0.safetensors"), load_file(tmp_path / "rank1.safetensors")
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
-    # rank 0 alone wrote the run's files
-    assert (tmp_path / "run" / "last.safetensors").exists()
-    log = (tmp_path / "run" / "log.jsonl").read_text().splitlines()
-    assert len(log) == 2
+    for stage, epochs in (("vqvae", 2), ("prior", 1)):
+        a = load_file(tmp_path / f"{stage}_rank0.safetensors")
+        b = load_file(tmp_path / f"{stage}_rank1.safetensors")
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.equal(a[k], b[k]), (stage, k)
+        # rank 0 alone wrote the run's files
+        assert (tmp_path / stage / "last.safetensors").exists()
+        assert len((tmp_path / stage / "log.jsonl").read_text().splitlines()) == epochs
