@@ -69,11 +69,14 @@ def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
     return lines
 
 
-def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str]:
+def dataset_section(title: str, key: str, spec_name: str, note: str, subset: bool = False) -> list[str]:
+    """``subset``: the model was scored on the first scenes of the test split only, so the
+    baselines come from the same scenes (``subset_*`` files, ``--limit``)."""
     rows = []
+    base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
     for label, name in (("lrvq, 200 -> 20 k-means", f"{key}_lrvq_kmeans"), ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
-                        ("constant velocity (1 sample)", f"baseline_{spec_name}_cv"),
-                        ("sampled constant velocity (K=20)", f"baseline_{spec_name}_cv-sampled")):
+                        ("constant velocity (1 sample)", f"{base}_cv"),
+                        ("sampled constant velocity (K=20)", f"{base}_cv-sampled")):
         r = load(name)
         if r is not None:
             rows.append((label, r))
@@ -82,7 +85,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     main = load(f"{key}_lrvq_kmeans")
     lines = [f"## {title}", "", note, "",
              f"Test split: {main['num_agents']} agents in {main['num_scenes']} scenes"
-             f"{' (a subset: the first scenes of the split)' if main['extra'].get('limit') else ''}; "
+             f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
              f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}.", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
     rec, prior = main["extra"]["reconstruction"], main["extra"]["prior"]
@@ -96,9 +99,14 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
                      f"stage 2 {t['prior']['epochs']} epochs ({t['prior']['train_seconds'] / 60:.1f} min, best epoch "
                      f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs on the second core.")
         lines.append("")
-    lines.append(f"Commands: `lrvq fit --config {t['config'] if t else '...'}`; the uniform row: "
-                 f"`lrvq evaluate --checkpoint {main['extra']['checkpoint']} --select uniform --steps {main['extra']['params']['steps']}`; "
-                 f"baselines: `lrvq evaluate --dataset {spec_name.replace('-', ':') if spec_name.startswith('ethucy') else spec_name} --method cv|cv-sampled --k 20`.")
+    limit = f" --limit {main['extra']['limit']}" if main["extra"].get("limit") else ""
+    steps = main["extra"]["params"]["steps"]
+    shipped = Path("src/lrvq/weights") / f"{key}.safetensors"
+    ckpt = key if shipped.exists() else main["extra"]["checkpoint"]
+    lines.append(f"Commands: training `lrvq fit --config {t['config'] if t else '...'}`; scoring "
+                 f"`lrvq evaluate --checkpoint {ckpt} --steps {steps}{limit}`"
+                 + (" (add `--select uniform` for the uniform row)" if load(f"{key}_lrvq_uniform") else "")
+                 + f"; baselines `lrvq evaluate --dataset {spec_name} --method cv|cv-sampled --k 20{limit}`.")
     return lines + [""]
 
 
@@ -114,10 +122,10 @@ def main() -> None:
     out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
     out += dataset_section("NFL (metres)", "nfl", "nfl",
                            "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "
-                           "the 2017 season only, so the published numbers are a rough reference.")
+                           "the 2017 season only, so the published numbers are a rough reference.", subset=True)
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
-                           "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
+                           "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).", subset=True)
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
     for f in sorted(RES.glob("baseline_*_cv.json")):
