@@ -97,7 +97,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
         lines.append(f"Budget: `{t['config']}`; stage 1 {t['vqvae']['epochs']} epochs "
                      f"({t['vqvae']['train_seconds'] / 60:.1f} min of training loop, best epoch {t['vqvae']['best_epoch']}), "
                      f"stage 2 {t['prior']['epochs']} epochs ({t['prior']['train_seconds'] / 60:.1f} min, best epoch "
-                     f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs on the second core.")
+                     f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs sharing the 2 cores (so wall times are inflated).")
         lines.append("")
     limit = f" --limit {main['extra']['limit']}" if main["extra"].get("limit") else ""
     steps = main["extra"]["params"]["steps"]
