@@ -69,12 +69,7 @@ def plot_scene(past, future, predictions, agent_mask, dataset: str, path: str | 
     if dataset == "sdd":
         ax.invert_yaxis()
     ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, ...] = ()) -> Path:
@@ -94,6 +89,10 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, 
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -18,9 +18,9 @@ import torch
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.models.lrvq import LRVQ
-from lrvq.training.checkpoint import load_model_weights, read_checkpoint
+from lrvq.training.checkpoint import load_model_weights
 from lrvq.training.loop import LoopSettings, seed_everything
-from lrvq.training.stages import info_from_dict, load_vqvae
+from lrvq.training.stages import load_vqvae, read_stage
 
 
 class PriorStage:
@@ -82,14 +82,7 @@ def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: in
 
 def load_forecaster(path: str | Path, device: str = "cpu") -> tuple[LRVQ, dict[str, Any]]:
     """A trained forecaster (VQ-VAE + prior) from a stage-2 checkpoint, in eval mode."""
-    tensors, meta = read_checkpoint(path)
-    if meta.get("stage") != "prior":
-        raise ValueError(f"{path}: not a stage-2 (prior) checkpoint (stage={meta.get('stage')!r})")
-    cfg = Config.from_dict(meta["config"])
-    info = info_from_dict(meta["info"])
-    from lrvq.models.vqvae import VQVAE
-
-    vqvae = VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
+    tensors, meta, cfg, vqvae = read_stage(path, "prior")
     model = LRVQ(vqvae, cfg.prior, meta["lambda_xi"])
     load_model_weights(model, tensors)
     return model.to(device).eval(), meta

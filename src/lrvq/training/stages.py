@@ -78,13 +78,20 @@ class VQVAEStage:
                 "lambda_xi": self.lambda_xi}
 
 
-def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
-    """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
+def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, VQVAE]:
+    """Tensors, metadata and config of a checkpoint of ``stage``, with a fresh VQ-VAE of its
+    architecture (the weights are loaded by the caller, into whatever holds the VQ-VAE)."""
     tensors, meta = read_checkpoint(path)
-    if meta.get("stage") != "vqvae":
-        raise ValueError(f"{path}: not a stage-1 (vqvae) checkpoint (stage={meta.get('stage')!r})")
+    if meta.get("stage") != stage:
+        label = {"vqvae": "stage-1 (vqvae)", "prior": "stage-2 (prior)"}[stage]
+        raise ValueError(f"{path}: not a {label} checkpoint (stage={meta.get('stage')!r})")
     cfg = Config.from_dict(meta["config"])
     info = info_from_dict(meta["info"])
-    model = VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
+    return tensors, meta, cfg, VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
+
+
+def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
+    """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
+    tensors, meta, _, model = read_stage(path, "vqvae")
     load_model_weights(model, tensors)
     return model.to(device).eval(), meta
