@@ -46,7 +46,7 @@ def main() -> None:
     if 100 in args.steps:
         runs.append((20, "none", 100))
     results = {"machine": f"{platform.machine()}, {args.threads} threads, torch {torch.__version__}",
-               "date": time.strftime("%Y-%m-%d"), "checkpoint": str(resolve_checkpoint(args.checkpoint)),
+               "date": time.strftime("%Y-%m-%d"), "checkpoint": args.checkpoint,
                "scenes": len(scenes), "agents": scenes.num_agents, "runs": []}
     for n, select, steps in runs:
         predictor = ForecastPredictor(model, n, select, steps)

@@ -44,7 +44,7 @@ def evaluate_checkpoint(args: argparse.Namespace) -> dict[str, Any]:
         metrics = reconstruction_metrics(model, scenes, meta.get("lambda_xi", 1.0))
         return {"dataset": dataset, "split": scenes.split, "method": f"reconstruction ({path.name})",
                 "num_scenes": len(scenes), "num_agents": metrics.pop("num_agents"), "unit": scenes.info.unit,
-                "metrics": metrics, "checkpoint": str(path)}
+                "metrics": metrics, "checkpoint": args.checkpoint}
     model, meta = load_forecaster(path, args.device)
     predictor = ForecastPredictor(model, args.samples, args.select, args.steps)
     method = f"lrvq {args.samples}->{args.k} {args.select}" if args.select != "none" else f"lrvq N=K={args.k}"
@@ -52,7 +52,7 @@ def evaluate_checkpoint(args: argparse.Namespace) -> dict[str, Any]:
         predictor, scenes, args.k, dataset=dataset, method=method,
         batch_size=args.batch_size or 64, seed=args.seed, device=args.device,
         progress=not args.no_progress,
-        extra={"checkpoint": str(path), "params": predictor.params(), "limit": args.limit},
+        extra={"checkpoint": args.checkpoint, "params": predictor.params(), "limit": args.limit},
     )
     with torch.no_grad():
         results["extra"]["reconstruction"] = {k: v for k, v in reconstruction_metrics(model.vqvae, scenes, float(model.lambda_xi)).items() if k != "num_agents"}
