@@ -27,16 +27,19 @@ def scenes(n: int = 40, max_agents: int = 3, seed: int = 0) -> SceneSet:
     return SceneSet(pack_scenes(past, future, INFO), "synthetic")
 
 
+# A model small enough to train for a few steps in a test (also used as CLI overrides).
+TINY_OVERRIDES = [
+    "model.d_model=16", "model.heads=2", "model.mlp_dim=32", "model.dropout=0.1",
+    "model.codebook_size=8", "model.code_dim=4", "model.rank=2",
+    "train.epochs=2", "train.batch_size=8", "train.val_every=1", "train.threads=1",
+    "prior.d_model=16", "prior.heads=2", "prior.mlp_dim=32", "prior.layers=1", "prior.steps=10",
+    "prior.epochs=2", "prior.batch_size=8", "prior.val_every=1",
+]
+
+
 def tiny_config(*overrides: str) -> Config:
-    """A model small enough to train for a few steps in a test."""
-    base = [
-        "model.d_model=16", "model.heads=2", "model.mlp_dim=32", "model.dropout=0.1",
-        "model.codebook_size=8", "model.code_dim=4", "model.rank=2",
-        "train.epochs=2", "train.batch_size=8", "train.val_every=1", "train.threads=1",
-        "prior.d_model=16", "prior.heads=2", "prior.mlp_dim=32", "prior.layers=1", "prior.steps=10",
-        "prior.epochs=2", "prior.batch_size=8", "prior.val_every=1",
-    ]
-    return Config.load(None, base + list(overrides))
+    """The tiny model's config; later overrides win."""
+    return Config.load(None, TINY_OVERRIDES + list(overrides))
 
 
 def split(sset: SceneSet, n_val: int = 8) -> tuple[SceneSet, SceneSet]:

@@ -10,17 +10,12 @@ import torch
 import yaml
 
 from lrvq import cli
+from tests.synthetic import TINY_OVERRIDES
 
 torch.set_num_threads(1)
 
-# tests/synthetic.py's tiny_config, as command-line overrides
-TINY = [
-    "model.d_model=16", "model.heads=2", "model.mlp_dim=32", "model.dropout=0.1",
-    "model.codebook_size=8", "model.code_dim=4", "model.rank=2",
-    "train.epochs=1", "train.batch_size=16", "train.val_every=1", "train.threads=1",
-    "prior.d_model=16", "prior.heads=2", "prior.mlp_dim=32", "prior.layers=1", "prior.steps=10",
-    "prior.epochs=1", "prior.batch_size=16", "prior.val_every=1",
-]
+# tests/synthetic.py's tiny model as command-line overrides (later ones win): one epoch each
+TINY = TINY_OVERRIDES + ["train.epochs=1", "train.batch_size=16", "prior.epochs=1", "prior.batch_size=16"]
 FRAMES = 30  # frame step 1; windows of 8 + 12 frames: 11 per scene
 
 

@@ -107,7 +107,7 @@ class MaskAndReplaceDiffusion:
         self.num_classes = int(num_classes)
         self.steps = int(steps)
         self.schedule = schedule
-        _C, T = self.num_classes, self.steps
+        T = self.steps
 
         tau = torch.arange(T, dtype=torch.float64) / max(T - 1, 1)  # step 1 -> 0, step Psi -> 1
         if schedule == "linear":

@@ -106,10 +106,10 @@ class AgentLayout:
             counts = self.agent_mask.sum(1)
             multi = counts >= 2
             if bool(multi.all()):
-                rows, sub_mask, _all_multi = None, self.agent_mask, True
+                rows, sub_mask = None, self.agent_mask
             else:
                 rows = multi.index_select(0, self.scene).nonzero().squeeze(1)  # packed rows
-                sub_mask, _all_multi = self.agent_mask[multi], False
+                sub_mask = self.agent_mask[multi]
             m = sub_mask.shape[0]
             slot = self.index.new_empty(0)
             if m:
