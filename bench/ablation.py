@@ -13,6 +13,7 @@ where it stopped when rerun. Runs go in parallel, one thread each.
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import statistics
@@ -49,8 +50,17 @@ def folder(args, overrides: list[str]) -> str:
 
 
 def one(args, name: str, overrides: list[str], seed: int) -> dict:
+    """One run folder; a lock file lets Table 1 and Table 2 commands run at once and share
+    the default-rank runs (the second waits, then reads the first's results)."""
     out = Path(args.out) / f"{folder(args, overrides)}-s{seed}"
     out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as lock:
+        if not args.collect_only:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        return _one(args, out, name, overrides, seed)
+
+
+def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
     common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
               "train.threads=1", *overrides]
     start = time.time()

@@ -19,7 +19,12 @@ RUNS = {  # results name -> (run folder, config)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-fast", "configs/nfl-fast.yaml"),
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
+    **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
+       for s in ("eth", "hotel", "univ", "zara1", "zara2")},
 }
+ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
+MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
+               "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
 PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20
     "sdd": [("LRVQ (paper)", {"4.8": (7.86, 12.68)}), ("MID (reproduced by LRVQ)", {"4.8": (9.73, 15.32)}),
             ("PECNet", {"4.8": (9.96, 15.88)}), ("Y-net", {"4.8": (7.85, 11.85)}), ("PPT", {"4.8": (7.03, 10.65)})],
@@ -75,6 +80,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     rows = []
     base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
     for label, name in (("lrvq, 200 -> 20 k-means", f"{key}_lrvq_kmeans"), ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
+                        ("lrvq, N = K = 20", f"{key}_lrvq_n20"),
                         ("constant velocity (1 sample)", f"{base}_cv"),
                         ("sampled constant velocity (K=20)", f"{base}_cv-sampled")):
         r = load(name)
@@ -105,9 +111,57 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     ckpt = key if shipped.exists() else main["extra"]["checkpoint"]
     lines.append(f"Commands: training `lrvq fit --config {t['config'] if t else '...'}`; scoring "
                  f"`lrvq evaluate --checkpoint {ckpt} --steps {steps}{limit}`"
-                 + (" (add `--select uniform` for the uniform row)" if load(f"{key}_lrvq_uniform") else "")
+                 + (" (add `--select uniform` for the uniform row" if load(f"{key}_lrvq_uniform") else "")
+                 + (", `--samples 20 --select none` for N = K" if load(f"{key}_lrvq_n20") else "")
+                 + (")" if load(f"{key}_lrvq_uniform") else "")
                  + f"; baselines `lrvq evaluate --dataset {spec_name} --method cv|cv-sampled --k 20{limit}`.")
     return lines + [""]
+
+
+def ethucy_section() -> list[str]:
+    """One row per held-out scene: each scene has its own model, scored on (the first scenes
+    of) its test split, with the baselines on exactly the same scenes."""
+    rows = []
+    for s in ETHUCY:
+        main = load(f"ethucy-{s}_lrvq_kmeans")
+        if main is None:
+            continue
+        limit = main["extra"].get("limit")
+        base = f"subset_ethucy-{s}" if limit else f"baseline_ethucy-{s}"
+        cv, sc = load(f"{base}_cv"), load(f"{base}_cv-sampled")
+        uni, n20 = load(f"ethucy-{s}_lrvq_uniform"), load(f"ethucy-{s}_lrvq_n20")
+        h = "4.8"
+        rows.append(f"| {s} | {main['num_agents']} agents, {main['num_scenes']} scenes{' (first ' + str(limit) + ')' if limit else ' (all)'} | "
+                    f"**{cells(main['horizons'][h])}** | {cells(main['horizons'][h], ('joint_ade', 'joint_fde'))} | "
+                    f"{cells(uni['horizons'][h]) if uni else '-'} | {cells(n20['horizons'][h]) if n20 else '-'} | "
+                    f"{cells(cv['horizons'][h]) if cv else '-'} | "
+                    f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], ('joint_ade', 'joint_fde')) if sc else '-'} | "
+                    f"*{MART_ETHUCY[s][0]:.2f}/{MART_ETHUCY[s][1]:.2f}* |")
+    if not rows:
+        return []
+    lines = ["## ETH/UCY (leave one scene out, metres; not in the paper)", "",
+             "One model per held-out scene, trained on the other scenes (Social-GAN split, windows with at "
+             "least 2 pedestrians). Test scenes are time windows in file order; on the larger test splits "
+             "only the first scenes are scored (column 2), and the baselines are computed on the same "
+             "scenes. minADE/minFDE at 4.8 s, K = 20, 10 reverse steps.", "",
+             "| held-out scene | scored | lrvq 200 -> 20 k-means | lrvq joint | lrvq 20 uniform of 200 | lrvq N = K = 20 "
+             "| CV (1 sample) | sampled CV (K=20) | sampled CV joint | *published: MART (full test)* |",
+             "|---" * 10 + "|", *rows, ""]
+    budgets = []
+    for s in ETHUCY:
+        t = load(f"ethucy-{s}_training")
+        if t and "prior" in t:
+            budgets.append(f"{s} {t['vqvae']['epochs']} + {t['prior']['epochs']} epochs "
+                           f"({t['vqvae']['train_seconds'] / 60:.1f} + {t['prior']['train_seconds'] / 60:.1f} min)")
+    if budgets:
+        lines += ["Budgets (training loop, one CPU thread, other jobs sharing the cores): " + "; ".join(budgets) + ".", ""]
+    lines += ["Commands: training `lrvq fit --config configs/ethucy-fast.yaml data.dataset=ethucy:<scene> "
+              "train.out_dir=runs/ethucy-<scene>`; shipping `lrvq export runs/ethucy-<scene>/prior "
+              "src/lrvq/weights/ethucy-<scene>.safetensors` (float16 weights; the numbers above are from the shipped "
+              "file); scoring `lrvq evaluate --checkpoint ethucy-<scene> --steps 10 --limit L` with L = 70, 301, 25, 250, "
+              "220 for eth, hotel, univ, zara1, zara2 (`--select uniform` for the uniform column, `--samples 20 --select "
+              "none` for N = K); baselines `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20 --limit L`.", ""]
+    return lines
 
 
 def main() -> None:
@@ -126,6 +180,7 @@ def main() -> None:
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).", subset=True)
+    out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
     for f in sorted(RES.glob("baseline_*_cv.json")):

@@ -105,6 +105,33 @@ def test_predict(runs, capsys):
     assert f"{len(table)} rows (9 agent-windows" in capsys.readouterr().out
 
 
+def test_export_half_precision_loads_and_forecasts(runs, capsys):
+    """``lrvq export``: float16 weights, no optimizer state, about half the size; the copy loads
+    into a float32 model whose outputs match the original to float16 precision."""
+    from safetensors import safe_open
+
+    from lrvq.training.prior_stage import load_forecaster
+
+    root, _ = runs
+    out = root / "shipped.safetensors"
+    assert _main("export", root / "prior", out) == 0
+    assert "MB" in capsys.readouterr().out
+    with safe_open(str(out), "pt") as f:
+        keys = list(f.keys())
+        assert keys and all(k.startswith("model.") for k in keys)
+        assert all(f.get_tensor(k).dtype in (torch.float16, torch.int64, torch.bool) for k in keys)
+    assert _main("export", root / "prior", root / "f32.safetensors", "--float32") == 0
+    assert out.stat().st_size < 0.75 * (root / "f32.safetensors").stat().st_size  # same header, half the data
+    full, _ = load_forecaster(root / "prior" / "best.safetensors")
+    half, meta = load_forecaster(out)
+    assert meta["exported"]["dtype"] == "float16"
+    for (name, a), b in zip(full.state_dict().items(), half.state_dict().values()):
+        assert b.dtype == a.dtype, name
+        assert torch.allclose(a.float(), b.float(), rtol=1e-3, atol=1e-3), name
+    assert _main("export", root / "missing", out) == 2  # a clear error, the old file kept
+    assert out.is_file()
+
+
 def test_plots(runs):
     root, _ = runs
     png = root / "scene.png"
