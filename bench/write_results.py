@@ -115,7 +115,18 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
                  + (", `--samples 20 --select none` for N = K" if load(f"{key}_lrvq_n20") else "")
                  + (")" if load(f"{key}_lrvq_uniform") else "")
                  + f"; baselines `lrvq evaluate --dataset {spec_name} --method cv|cv-sampled --k 20{limit}`.")
-    return lines + [""]
+    return lines + [""] + figures(key)
+
+
+def figures(key: str) -> list[str]:
+    """Example forecasts made by ``lrvq plot --checkpoint KEY --scene I --steps 10 --output docs/img/KEY_forecast_I.png``."""
+    intro = Path("docs/results_intro.md").read_text()
+    pngs = [p for p in sorted(Path("docs/img").glob(f"{key}_forecast_*.png")) if p.name not in intro]
+    if not pngs:
+        return []
+    scene = pngs[0].stem.rsplit("_", 1)[1]
+    return [f"![{key} forecasts](img/{p.name})" for p in pngs] + [
+        "", f"(`lrvq plot --checkpoint {key} --scene {scene} --steps 10 --output docs/img/{pngs[0].name}`)", ""]
 
 
 def ethucy_section() -> list[str]:
@@ -126,13 +137,14 @@ def ethucy_section() -> list[str]:
         main = load(f"ethucy-{s}_lrvq_kmeans")
         if main is None:
             continue
-        limit = main["extra"].get("limit")
+        full = load(f"baseline_ethucy-{s}_cv")
+        limit = main["extra"].get("limit") if full is None or full["num_scenes"] != main["num_scenes"] else None
         base = f"subset_ethucy-{s}" if limit else f"baseline_ethucy-{s}"
         cv, sc = load(f"{base}_cv"), load(f"{base}_cv-sampled")
         uni, n20 = load(f"ethucy-{s}_lrvq_uniform"), load(f"ethucy-{s}_lrvq_n20")
         h = "4.8"
         rows.append(f"| {s} | {main['num_agents']} agents, {main['num_scenes']} scenes{' (first ' + str(limit) + ')' if limit else ' (all)'} | "
-                    f"**{cells(main['horizons'][h])}** | {cells(main['horizons'][h], ('joint_ade', 'joint_fde'))} | "
+                    f"{cells(main['horizons'][h])} | {cells(main['horizons'][h], ('joint_ade', 'joint_fde'))} | "
                     f"{cells(uni['horizons'][h]) if uni else '-'} | {cells(n20['horizons'][h]) if n20 else '-'} | "
                     f"{cells(cv['horizons'][h]) if cv else '-'} | "
                     f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], ('joint_ade', 'joint_fde')) if sc else '-'} | "
@@ -161,6 +173,8 @@ def ethucy_section() -> list[str]:
               "file); scoring `lrvq evaluate --checkpoint ethucy-<scene> --steps 10 --limit L` with L = 70, 301, 25, 250, "
               "220 for eth, hotel, univ, zara1, zara2 (`--select uniform` for the uniform column, `--samples 20 --select "
               "none` for N = K); baselines `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20 --limit L`.", ""]
+    for s in ETHUCY:
+        lines += figures(f"ethucy-{s}")
     return lines
 
 
@@ -180,6 +194,10 @@ def main() -> None:
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).", subset=True)
+    out += ["Stage-1 and stage-2 learning curves of the NFL and nba-cle models "
+            "(`lrvq plot --log nfl=runs/nfl-fast/vqvae/log.jsonl nba-cle=runs/nba-cle-fast/vqvae/log.jsonl "
+            "--output docs/img/sports_stage1_curves.png`, and `prior` for stage 2):", "",
+            "![sports stage 1](img/sports_stage1_curves.png)", "![sports stage 2](img/sports_stage2_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
