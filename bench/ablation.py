@@ -4,10 +4,13 @@ Table 1: static vs full-rank vs low-rank codebook (ADE/FDE of K=20 at the last h
 200 -> 20 k-means), plus uniform selection for the low-rank model (k-means vs uniform).
 Table 2: rank r of the low-rank codebook (reconstruction ADE of stage 1, code accuracy of the
 prior, ADE/FDE). Every run is ``lrvq fit`` with overrides, so an interrupted table resumes
-where it stopped when rerun. Runs go in parallel, one thread each.
+where it stopped when rerun. Runs go in parallel, one thread each; two table commands may run
+at once (each run folder is locked), and Table 2 reuses Table 1's runs at the default rank.
 
     python bench/ablation.py --config configs/sdd-fast.yaml --table 1 --seeds 0 1 2 \
         --epochs 20 --prior-epochs 15 --eval-limit 400 --jobs 2
+    python bench/ablation.py --config configs/nfl-fast.yaml --table 2 --epochs 12 --prior-epochs 8 \
+        --eval-limit 10 --set train.batch_size=16 prior.batch_size=16
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ def folder(args, overrides: list[str]) -> str:
     """Run folder named by what the run is, so Table 2's default rank reuses Table 1's run."""
     from lrvq.config import Config
 
-    m = Config.load(args.config, overrides).model
+    m = Config.load(args.config, [*args.set, *overrides]).model
     return m.codebook if m.codebook != "low_rank" else f"low_rank_r{m.rank}"
 
 
@@ -62,7 +65,7 @@ def one(args, name: str, overrides: list[str], seed: int) -> dict:
 
 def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
     common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
-              "train.threads=1", *overrides]
+              "train.threads=1", *args.set, *overrides]
     start = time.time()
     if args.collect_only and not (out / "results.json").exists():
         return None
@@ -98,7 +101,7 @@ def table(args, rows: list[dict]) -> str:
     lines = [
         f"Dataset `{first['dataset']}`, test split ({'first ' + str(args.eval_limit) + ' scenes, ' if args.eval_limit else ''}"
         f"{first['num_agents']} agents), {len({r['seed'] for r in rows})} seeds (mean ± std), budget "
-        f"{args.epochs} + {args.prior_epochs} epochs, {args.steps} reverse steps, K = {first['k']} of "
+        f"{args.epochs} + {args.prior_epochs} epochs{' (' + ', '.join(args.set) + ')' if args.set else ''}, {args.steps} reverse steps, K = {first['k']} of "
         f"N = {first['extra']['params']['samples']} ({first['extra']['params']['select']}). "
         f"Per-agent minADE/minFDE at {h} s in {unit}.",
         "",
@@ -140,6 +143,8 @@ def main() -> None:
     p.add_argument("--prior-epochs", type=int, default=15)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--eval-limit", type=int, default=None)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="config overrides for every run (e.g. train.batch_size=16)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default=None, help="runs folder (default: runs/ablation/<config name>)")
     p.add_argument("--collect-only", action="store_true", help="only tabulate the runs that have finished")
