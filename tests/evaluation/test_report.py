@@ -5,12 +5,7 @@ import pytest
 
 from lrvq.data.batch import DatasetInfo, SceneSet, pack_scenes
 from lrvq.evaluation.baselines import ConstantVelocity, SampledConstantVelocity
-from lrvq.evaluation.report import (
-    evaluate_predictor,
-    format_table,
-    read_json,
-    write_json,
-)
+from lrvq.evaluation.report import evaluate_predictor, format_table, read_json, write_json
 
 INFO = DatasetInfo("toy", 0.2, "m", 4, 10, (1.0, 2.0))
 

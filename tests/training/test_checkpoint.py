@@ -4,11 +4,7 @@ import pytest
 import torch
 
 from lrvq.training.checkpoint import (
-    load_model_weights,
-    load_optimizer_state,
-    read_checkpoint,
-    save_checkpoint,
-    set_rng_state,
+    load_model_weights, load_optimizer_state, read_checkpoint, save_checkpoint, set_rng_state,
 )
 
 

@@ -16,14 +16,7 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from .blocks import (
-    AgentLayout,
-    CrossAttentionBlock,
-    SocialTemporalBlock,
-    TemporalEncoding,
-    as_layout,
-    sinusoidal_encoding,
-)
+from .blocks import AgentLayout, CrossAttentionBlock, SocialTemporalBlock, TemporalEncoding, as_layout, sinusoidal_encoding
 
 
 class StepEmbedding(nn.Module):
