@@ -67,9 +67,14 @@ def save_checkpoint(
         rng_tensors, rng_plain = rng_state()
         tensors.update(rng_tensors)
         meta["rng"] = rng_plain
-    text = json.dumps(meta)
-    atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata={META_KEY: text}))
+    write_tensors(path, tensors, meta)
     write_json_atomic(path.with_suffix(".json"), {k: v for k, v in meta.items() if k != "rng"})
+
+
+def write_tensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
+    """The checkpoint format itself: safetensors with the metadata as JSON under ``META_KEY``,
+    written atomically (used by training and by ``lrvq export``)."""
+    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={META_KEY: json.dumps(meta)}))
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:

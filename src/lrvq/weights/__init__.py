@@ -29,12 +29,7 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True)
     """Copy a checkpoint's model weights and metadata (no optimizer or RNG state), in float16
     when ``half``: how the shipped files are made. Loading casts back to float32, since
     ``load_state_dict`` copies into the model's own float32 parameters."""
-    import json
-
-    from safetensors.torch import save_file
-
-    from lrvq.files import atomic_write
-    from lrvq.training.checkpoint import META_KEY, read_checkpoint
+    from lrvq.training.checkpoint import read_checkpoint, write_tensors
 
     tensors, meta = read_checkpoint(resolve_checkpoint(str(source)))
     model = {k: v.half() if half and v.is_floating_point() else v for k, v in tensors.items() if k.startswith("model.")}
@@ -43,5 +38,5 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True)
     meta = {k: v for k, v in meta.items() if k not in ("optimizer", "rng")}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
     target = Path(target)
-    atomic_write(target, lambda tmp: save_file(model, tmp, metadata={META_KEY: json.dumps(meta)}))
+    write_tensors(target, model, meta)
     return target
