@@ -14,15 +14,15 @@ import json
 from pathlib import Path
 
 RES = Path("docs/results")
+ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-fast", "configs/sdd-fast.yaml"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-fast", "configs/nfl-fast.yaml"),
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
-       for s in ("eth", "hotel", "univ", "zara1", "zara2")},
+       for s in ETHUCY},
 }
-ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
 PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20

@@ -107,7 +107,7 @@ def test_predict(runs, capsys):
 
 def test_export_half_precision_loads_and_forecasts(runs, capsys):
     """``lrvq export``: float16 weights, no optimizer state, about half the size; the copy loads
-    into a float32 model whose outputs match the original to float16 precision."""
+    into a float32 model whose weights match the original to float16 precision."""
     from safetensors import safe_open
 
     from lrvq.training.prior_stage import load_forecaster
