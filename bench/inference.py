@@ -16,14 +16,9 @@ import platform
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from lrvq.data import load_dataset
-from lrvq.evaluation.report import evaluate_predictor
-from lrvq.models.lrvq import ForecastPredictor
-from lrvq.training.prior_stage import load_forecaster
-from lrvq.weights import resolve_checkpoint
+import lrvq
 
 ORIGINAL_S_PER_AGENT = {"200->20 kmeans, 100 steps": 1240 / 271, "N=K=20, 100 steps": 0.55}
 
@@ -38,9 +33,9 @@ def main() -> None:
     p.add_argument("--output", default="bench/results/inference.json")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    model, meta = load_forecaster(resolve_checkpoint(args.checkpoint))
-    test = load_dataset("sdd", "test", data_dir=args.data_dir)
-    scenes = test.subset(np.arange(min(args.scenes, len(test))))
+    forecaster = lrvq.load(args.checkpoint)
+    test = lrvq.load_dataset("sdd", "test", data_dir=args.data_dir)
+    scenes = test.subset(range(min(args.scenes, len(test))))
     full_agents = test.num_agents
     runs = [(200, "kmeans", s) for s in args.steps] + [(20, "none", args.steps[-1])]
     if 100 in args.steps:
@@ -49,13 +44,12 @@ def main() -> None:
                "date": time.strftime("%Y-%m-%d"), "checkpoint": args.checkpoint,
                "scenes": len(scenes), "agents": scenes.num_agents, "runs": []}
     for n, select, steps in runs:
-        predictor = ForecastPredictor(model, n, select, steps)
-        r = evaluate_predictor(predictor, scenes, 20, dataset="sdd", method=predictor.name, batch_size=64, progress=False)
-        sec = r["extra"]["seconds"]
+        r = lrvq.evaluate(forecaster, scenes, k=20, samples=n, select=select, steps=steps, batch_size=64)
+        sec = r.extra["seconds"]
         row = {"samples": n, "select": select, "steps": steps, "seconds": sec,
                "s_per_scene": round(sec / len(scenes), 4), "s_per_agent": round(sec / scenes.num_agents, 4),
                "whole_test_split_minutes": round(sec / scenes.num_agents * full_agents / 60, 2),
-               "ade20": round(r["horizons"]["4.8"]["ade"], 3), "fde20": round(r["horizons"]["4.8"]["fde"], 3)}
+               "ade20": round(r.horizons["4.8"]["ade"], 3), "fde20": round(r.horizons["4.8"]["fde"], 3)}
         key = "200->20 kmeans, 100 steps" if n == 200 else "N=K=20, 100 steps"
         row["speedup_vs_original"] = round(ORIGINAL_S_PER_AGENT[key] / row["s_per_agent"], 1)
         row["compared_with"] = f"original {key}: {ORIGINAL_S_PER_AGENT[key]:.2f} s per agent"

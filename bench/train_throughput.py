@@ -24,7 +24,7 @@ from lrvq.config import Config
 from lrvq.data import DataError, dataset_info, load_dataset
 from lrvq.data.augment import bucketed_order, rotate_scenes
 from lrvq.data.batch import SceneSet, pack_scenes
-from lrvq.training.stages import VQVAEStage
+from lrvq.training.vqvae_stage import VQVAEStage
 
 ORIGINAL_SDD_AGENTS_PER_S = 8494 / 23.4  # authors' code, this machine, SDD settings
 

@@ -110,7 +110,7 @@ def test_export_half_precision_loads_and_forecasts(runs, capsys):
     into a float32 model whose weights match the original to float16 precision."""
     from safetensors import safe_open
 
-    from lrvq.training.prior_stage import load_forecaster
+    from lrvq.checkpoints import load_forecaster
 
     root, _ = runs
     out = root / "shipped.safetensors"

@@ -1,3 +1,30 @@
-"""lrvq: trajectory forecasting with low-rank adapted VQ-VAE codebooks (LRVQ, ICPR 2024)."""
+"""lrvq: trajectory forecasting with low-rank adapted VQ-VAE codebooks (LRVQ, ICPR 2024).
+
+The public API (see docs/API.md)::
+
+    import lrvq
+    f = lrvq.load("sdd")                                        # -> Forecaster
+    scenes = lrvq.load_dataset("sdd", "test").subset(range(10))  # -> SceneSet
+    forecast = f.predict(scenes, k=20)                          # -> Forecast
+    results = lrvq.evaluate(f, scenes)                          # -> Results
+
+The names are imported on first use, so ``import lrvq`` (and the ``lrvq`` command's start)
+does not pay for torch until something needs it.
+"""
 
 __version__ = "0.1.0"
+
+_API = ("Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset")
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    if name in _API:
+        from lrvq import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'lrvq' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + list(_API))

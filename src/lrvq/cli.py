@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any, Callable, Sequence
+from typing import Callable, Sequence
 
 Builder = Callable[[argparse.ArgumentParser], None]
 
@@ -129,56 +129,61 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     if args.checkpoint:
-        from lrvq.evaluation.model_report import evaluate_checkpoint
-
-        results = evaluate_checkpoint(args)
+        results = checkpoint_results(
+            args.checkpoint, dataset=args.dataset, split=args.split, data_dir=args.data_dir,
+            val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
+            k=args.k, samples=args.samples, select=args.select, steps=args.steps, limit=args.limit,
+            seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
+        )
     else:
         if not args.method or not args.dataset:
             raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
         results = _evaluate_baseline(args)
-    from lrvq.evaluation.report import format_table, write_json
-
-    print(format_table(results) if "horizons" in results else _format_flat(results))
-    if results.get("extra", {}).get("summary"):
-        print(results["extra"]["summary"])
+    print(results.table())
+    if results.summary:
+        print(results.summary)
     if args.output:
-        path = write_json(results, args.output)
+        path = results.to_json(args.output)
         print(f"results written to {path}")
     return 0
 
 
-def _format_flat(results: dict) -> str:
-    lines = [f"{results['dataset']} ({results['split']}), {results['method']}"]
-    lines += [f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}" for k, v in results["metrics"].items()]
-    return "\n".join(lines)
+def _evaluate_baseline(args: argparse.Namespace):
+    import lrvq
+    from lrvq.data import limit_scenes
+    from lrvq.evaluation.baselines import BASELINES
 
-
-def _evaluate_baseline(args: argparse.Namespace) -> dict:
-    from lrvq.evaluation.baselines import get_baseline
-    from lrvq.evaluation.report import evaluate_predictor
-
-    predictor = get_baseline(args.method)
-    k = args.k if predictor.stochastic else 1
-    extra: dict[str, Any] = {"val_fraction": args.val_fraction, "split_seed": args.split_seed}
-    if predictor.stochastic:
-        # Hyper-parameters only ever see train minus validation.
-        predictor.fit(_load(args, "fit"), k=k, seed=args.seed)
-    extra["params"] = predictor.params()
+    # Hyper-parameters only ever see train minus validation.
+    fit = _load(args, "fit") if BASELINES[args.method].stochastic else None
     sceneset = limit_scenes(_load(args, args.split), args.limit)
-    return evaluate_predictor(
-        predictor, sceneset, k, dataset=args.dataset, method=args.method,
-        batch_size=args.batch_size or 256, seed=args.seed, device=args.device,
-        progress=not args.no_progress, extra=extra,
+    return lrvq.evaluate(
+        args.method, sceneset, args.k, seed=args.seed, fit=fit, dataset=args.dataset,
+        batch_size=args.batch_size or 256, device=args.device, progress=not args.no_progress,
+        extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed},
     )
 
 
-def limit_scenes(sceneset, limit: int | None):
-    """The first ``limit`` scenes of a split (all without a limit)."""
-    import numpy as np
+def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: str = "test",
+                       data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
+                       reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
+                       steps: int | None = None, limit: int | None = None, seed: int = 0,
+                       batch_size: int | None = None, device: str = "cpu", progress: bool = True):
+    """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
+    ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
+    the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes."""
+    import lrvq
+    from lrvq.checkpoints import read_checkpoint
+    from lrvq.evaluation.model_report import load_split, reconstruction_report
+    from lrvq.weights import resolve_checkpoint
 
-    if limit is None or limit >= len(sceneset):
-        return sceneset
-    return sceneset.subset(np.arange(limit))
+    path = resolve_checkpoint(checkpoint)
+    _, meta = read_checkpoint(path)
+    dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit)
+    if meta.get("stage") == "vqvae" or reconstruct:
+        return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
+    forecaster = lrvq.load(checkpoint, device)
+    return lrvq.evaluate(forecaster, scenes, k, samples, select, steps, seed, batch_size=batch_size,
+                         progress=progress, diagnostics=True, dataset=dataset, extra={"limit": limit})
 
 
 # --------------------------------------------------------------------------- data
@@ -256,7 +261,7 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
     """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked."""
     from pathlib import Path
 
-    from lrvq.training.checkpoint import read_checkpoint
+    from lrvq.checkpoints import read_checkpoint
     from lrvq.training.loop import train
 
     settings = stage.settings()
@@ -295,7 +300,7 @@ def _run_train(args: argparse.Namespace) -> int:
     fit, val = _fit_val(cfg)
     info = dataset_info(cfg.data.dataset)
     if args.stage == "vqvae":
-        from lrvq.training.stages import VQVAEStage
+        from lrvq.training.vqvae_stage import VQVAEStage
 
         stage = VQVAEStage(cfg, info)
     else:
@@ -323,7 +328,7 @@ def _run_fit(args: argparse.Namespace) -> int:
 
     from lrvq.data import dataset_info
     from lrvq.training.prior_stage import PriorStage
-    from lrvq.training.stages import VQVAEStage
+    from lrvq.training.vqvae_stage import VQVAEStage
 
     cfg = _config(args)
     out = Path(args.out or cfg.train.out_dir)
@@ -333,19 +338,15 @@ def _run_fit(args: argparse.Namespace) -> int:
     s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
     s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
     p = cfg.prior
-    ev = argparse.Namespace(
-        checkpoint=s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
-        val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, reconstruct=False,
-        k=p.k, samples=p.samples, select=p.select, steps=args.steps or p.sample_steps, limit=args.eval_limit,
-        seed=cfg.train.seed, batch_size=None, device=cfg.train.device, no_progress=not progress,
+    results = checkpoint_results(
+        s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
+        val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, k=p.k, samples=p.samples,
+        select=p.select, steps=args.steps or p.sample_steps, limit=args.eval_limit, seed=cfg.train.seed,
+        device=cfg.train.device, progress=progress,
     )
-    from lrvq.evaluation.model_report import evaluate_checkpoint
-    from lrvq.evaluation.report import format_table, write_json
-
-    results = evaluate_checkpoint(ev)
-    print(format_table(results))
-    print(results["extra"]["summary"])
-    print(f"results written to {write_json(results, out / 'results.json')}")
+    print(results.table())
+    print(results.summary)
+    print(f"results written to {results.to_json(out / 'results.json')}")
     return 0
 
 
@@ -370,11 +371,10 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
 
 
 def _run_predict(args: argparse.Namespace) -> int:
+    import lrvq
     from lrvq.evaluation.predict import forecast_csv
-    from lrvq.training.prior_stage import load_forecaster
-    from lrvq.weights import resolve_checkpoint
 
-    model, _ = load_forecaster(resolve_checkpoint(args.checkpoint))
+    model = lrvq.load(args.checkpoint).model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
@@ -410,19 +410,18 @@ def _run_plot(args: argparse.Namespace) -> int:
         return 0
     if not args.checkpoint:
         raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
+    import lrvq
     from lrvq.evaluation.model_report import load_split
-    from lrvq.training.prior_stage import load_forecaster
-    from lrvq.weights import resolve_checkpoint
 
-    model, meta = load_forecaster(resolve_checkpoint(args.checkpoint))
-    args.limit = None
-    dataset, scenes = load_split(args, meta)
+    forecaster = lrvq.load(args.checkpoint)
+    dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
+                                 args.val_fraction, args.split_seed)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]
     if bad:
         raise UsageError(f"scene index {bad[0]} is outside 0..{len(scenes) - 1} of {dataset}/{scenes.split}")
     batch = scenes.scenes.select(torch.tensor(args.scene))
-    gen = torch.Generator().manual_seed(args.seed)
-    pred = model.forecast(batch.past, batch.agent_mask, args.k, args.samples, args.select, args.steps, gen)
+    pred = forecaster.predict(batch, args.k, args.samples, args.select, args.steps, args.seed,
+                              batch_size=len(args.scene)).positions
     out = Path(args.output)
     for j, i in enumerate(args.scene):
         path = out if len(args.scene) == 1 else out.with_name(f"{out.stem}_{i}{out.suffix}")

@@ -122,6 +122,20 @@ def uniform_indices(p: int, n: int, k: int, generator: torch.Generator | None = 
     return keys.argsort(dim=-1)[:, :k]
 
 
+# Per N -> K method: does sample k of every agent of a scene come from one joint draw of the
+# scene (what joint, scene-level metrics assume)? ``none`` keeps the raw joint draws; per-agent
+# k-means and per-agent uniform picks mix draws between agents. The one place that says so.
+SCENE_COHERENT = {"kmeans": False, "uniform": False, "none": True}
+
+
+def is_scene_coherent(method: str) -> bool:
+    """Whether ``select(..., method)`` keeps the K samples of a scene coherent across agents."""
+    try:
+        return SCENE_COHERENT[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r} ({' | '.join(SCENE_COHERENT)})") from None
+
+
 def select(
     samples: torch.Tensor,
     k: int,

@@ -9,7 +9,7 @@ from safetensors.torch import save_file
 
 from lrvq.training.loop import train
 from lrvq.training.prior_stage import PriorStage
-from lrvq.training.stages import VQVAEStage
+from lrvq.training.vqvae_stage import VQVAEStage
 from tests.synthetic import INFO, scenes, split, tiny_config
 
 out = Path(sys.argv[1])

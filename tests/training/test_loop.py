@@ -5,9 +5,9 @@ import json
 import pytest
 import torch
 
-from lrvq.training.checkpoint import read_checkpoint
+from lrvq.checkpoints import load_vqvae, read_checkpoint
 from lrvq.training.loop import lr_at, train
-from lrvq.training.stages import VQVAEStage, load_vqvae
+from lrvq.training.vqvae_stage import VQVAEStage
 from tests.synthetic import INFO, params_of, scenes, split, tiny_config
 
 

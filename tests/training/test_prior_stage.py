@@ -5,10 +5,11 @@ import json
 import pytest
 import torch
 
-from lrvq.training.checkpoint import read_checkpoint
+from lrvq.checkpoints import load_forecaster, load_vqvae, read_checkpoint
+from lrvq.evaluation.prior import prior_metrics
 from lrvq.training.loop import train
-from lrvq.training.prior_stage import PriorStage, load_forecaster, prior_metrics
-from lrvq.training.stages import VQVAEStage, load_vqvae
+from lrvq.training.prior_stage import PriorStage
+from lrvq.training.vqvae_stage import VQVAEStage
 from tests.synthetic import INFO, scenes, split, tiny_config
 
 torch.set_num_threads(1)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lrvq.training.prior_stage import load_forecaster
+from lrvq.checkpoints import load_forecaster
 from lrvq.weights import resolve_checkpoint, shipped
 
 torch.set_num_threads(1)

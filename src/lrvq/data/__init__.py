@@ -4,7 +4,7 @@
     train = load_dataset("sdd", "fit")      # train minus the seeded validation scenes
 """
 
-from .batch import DatasetInfo, SceneBatch, SceneSet, pack_scenes
+from .batch import DatasetInfo, SceneBatch, SceneSet, limit_scenes, pack_scenes
 from .paths import DataError, resolve_data_dir
 from .readers import (
     KNOWN_SPECS,
@@ -30,6 +30,7 @@ __all__ = [
     "load_dataset",
     "load_tracks_csv",
     "load_tracks_csv_with_meta",
+    "limit_scenes",
     "pack_scenes",
     "resolve_data_dir",
 ]

@@ -118,7 +118,10 @@ class SceneSet:
     def num_agents(self) -> int:
         return self.scenes.num_agents
 
-    def subset(self, index: np.ndarray, split: str | None = None) -> "SceneSet":
+    def subset(self, index, split: str | None = None) -> "SceneSet":
+        """The scenes at ``index`` (any integer sequence: an array, a list, ``range(10)``)."""
+        if not isinstance(index, torch.Tensor):
+            index = np.asarray(index, dtype=np.int64)
         return SceneSet(self.scenes.select(index), split or self.split)
 
     def batches(
@@ -138,6 +141,13 @@ class SceneSet:
             idx = idx[torch.randperm(len(idx), generator=generator)]
         for start in range(0, len(idx), batch_size):
             yield self.scenes.select(idx[start : start + batch_size])
+
+
+def limit_scenes(sceneset: SceneSet, limit: int | None) -> SceneSet:
+    """The first ``limit`` scenes of a split (all without a limit)."""
+    if limit is None or limit >= len(sceneset):
+        return sceneset
+    return sceneset.subset(np.arange(limit))
 
 
 def pack_scenes(

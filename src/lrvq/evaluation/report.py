@@ -122,6 +122,13 @@ def format_table(results: dict[str, Any] | Sequence[dict[str, Any]]) -> str:
     return "\n".join([title, line(header), rule] + [line(r) for r in rows])
 
 
+def format_flat(results: dict[str, Any]) -> str:
+    """A report without horizons (e.g. stage-1 reconstruction): one ``key: value`` line each."""
+    lines = [f"{results['dataset']} ({results['split']}), {results['method']}"]
+    lines += [f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}" for k, v in results["metrics"].items()]
+    return "\n".join(lines)
+
+
 def write_json(results: dict[str, Any], path: str | Path) -> Path:
     """Write ``results`` to ``path`` atomically: a crash never leaves a half-written file."""
     return write_json_atomic(path, results)

@@ -1,29 +1,27 @@
-"""Checkpoints that never unpickle: safetensors for tensors, JSON for everything else.
+"""Training checkpoints: weights plus what resuming needs, in the format of :mod:`lrvq.checkpoints`.
 
-A checkpoint is ONE ``.safetensors`` file holding the model weights (``model.*``), and for a
-resumable checkpoint also the optimizer moments (``optim.*``) and RNG states (``rng.*``). Its
-metadata carries a JSON document with the config, the training state (epoch, best score, ...)
-and the optimizer's hyper-parameters, so weights and state can never disagree. The same JSON
-is written beside it (``.json``) for people to read. Every write goes to a temporary file in
-the same folder and is moved into place with ``os.replace``, so a crash (even ``kill -9``)
-leaves either the old checkpoint or the new one, never a torn file.
+A resumable checkpoint holds the model weights (``model.*``), the optimizer moments
+(``optim.*``) and RNG states (``rng.*``). Its metadata carries the config, the training state
+(epoch, best score, ...) and the optimizer's hyper-parameters, so weights and state can never
+disagree. The same JSON is written beside it (``.json``) for people to read. Every write goes
+to a temporary file in the same folder and is moved into place with ``os.replace``, so a crash
+(even ``kill -9``) leaves either the old checkpoint or the new one, never a torn file.
 """
 
 from __future__ import annotations
 
-import json
 import random
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from safetensors import safe_open
-from safetensors.torch import save_file
 
-from lrvq.files import atomic_write, write_json_atomic
+from lrvq.checkpoints import META_KEY, load_model_weights, read_checkpoint, write_tensors
+from lrvq.files import write_json_atomic
 
-META_KEY = "lrvq"
+__all__ = ["META_KEY", "load_model_weights", "load_optimizer_state", "read_checkpoint", "rng_state",
+           "save_checkpoint", "set_rng_state", "write_tensors"]
 
 
 def rng_state() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -69,33 +67,6 @@ def save_checkpoint(
         meta["rng"] = rng_plain
     write_tensors(path, tensors, meta)
     write_json_atomic(path.with_suffix(".json"), {k: v for k, v in meta.items() if k != "rng"})
-
-
-def write_tensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
-    """The checkpoint format itself: safetensors with the metadata as JSON under ``META_KEY``,
-    written atomically (used by training and by ``lrvq export``)."""
-    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={META_KEY: json.dumps(meta)}))
-
-
-def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """All tensors and the metadata of a checkpoint; a missing or foreign file is a clear error."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            text = (f.metadata() or {}).get(META_KEY)
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except Exception as e:  # safetensors raises its own error types
-        raise ValueError(f"{path}: not a readable safetensors checkpoint ({e})") from None
-    if text is None:
-        raise ValueError(f"{path}: safetensors file without lrvq metadata")
-    return tensors, json.loads(text)
-
-
-def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor]) -> None:
-    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    model.load_state_dict(state)
 
 
 def load_optimizer_state(

@@ -29,7 +29,7 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True)
     """Copy a checkpoint's model weights and metadata (no optimizer or RNG state), in float16
     when ``half``: how the shipped files are made. Loading casts back to float32, since
     ``load_state_dict`` copies into the model's own float32 parameters."""
-    from lrvq.training.checkpoint import read_checkpoint, write_tensors
+    from lrvq.checkpoints import read_checkpoint, write_tensors
 
     tensors, meta = read_checkpoint(resolve_checkpoint(str(source)))
     model = {k: v.half() if half and v.is_floating_point() else v for k, v in tensors.items() if k.startswith("model.")}

@@ -1,14 +1,13 @@
-"""What each stage trains and how it is scored; the loop itself is in ``loop.py``.
+"""Stage 1: train the VQ-VAE on reconstruction; the loop itself is in ``loop.py``.
 
-``VQVAEStage`` (stage 1) trains the VQ-VAE on reconstruction and is selected by validation
-reconstruction ADE. ``PriorStage`` (stage 2, ``prior_stage.py``) trains the code prior with the
-VQ-VAE frozen.
+``VQVAEStage`` is selected by validation reconstruction ADE. Stage 2 (``prior_stage.py``)
+trains the code prior with this VQ-VAE frozen. Loading a trained VQ-VAE for use is
+:func:`lrvq.checkpoints.load_vqvae`.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -18,14 +17,7 @@ from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.reconstruction import reconstruction_metrics
 from lrvq.models.codebooks import lambda_xi as lambda_ramp
 from lrvq.models.vqvae import VQVAE
-from lrvq.training.checkpoint import load_model_weights, read_checkpoint
 from lrvq.training.loop import LoopSettings, seed_everything
-
-
-def info_from_dict(d: dict[str, Any]) -> DatasetInfo:
-    d = dict(d)
-    d["horizons"] = tuple(d["horizons"])
-    return DatasetInfo(**d)
 
 
 class VQVAEStage:
@@ -77,21 +69,3 @@ class VQVAEStage:
         return {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": self.lambda_xi}
 
-
-def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, VQVAE]:
-    """Tensors, metadata and config of a checkpoint of ``stage``, with a fresh VQ-VAE of its
-    architecture (the weights are loaded by the caller, into whatever holds the VQ-VAE)."""
-    tensors, meta = read_checkpoint(path)
-    if meta.get("stage") != stage:
-        label = {"vqvae": "stage-1 (vqvae)", "prior": "stage-2 (prior)"}[stage]
-        raise ValueError(f"{path}: not a {label} checkpoint (stage={meta.get('stage')!r})")
-    cfg = Config.from_dict(meta["config"])
-    info = info_from_dict(meta["info"])
-    return tensors, meta, cfg, VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
-
-
-def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
-    """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
-    tensors, meta, _, model = read_stage(path, "vqvae")
-    load_model_weights(model, tensors)
-    return model.to(device).eval(), meta

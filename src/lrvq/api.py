@@ -1,0 +1,355 @@
+"""The Python API: load a trained forecaster, forecast scenes or plain arrays, score them.
+
+    import lrvq
+    f = lrvq.load("sdd")                                   # shipped name, .safetensors or run folder
+    scenes = lrvq.load_dataset("sdd", "test").subset(range(10))
+    forecast = f.predict(scenes, k=20)                     # Forecast: positions (B, A, K, T, 2)
+    print(lrvq.evaluate(f, scenes).table())                # Results: per-agent and joint ADE/FDE
+
+Everything here is typed and takes plain values; the ``lrvq`` command is a thin
+shell over these calls. Loading imports nothing from :mod:`lrvq.training`. See docs/API.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from lrvq.checkpoints import info_from_dict, load_forecaster
+from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
+from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
+from lrvq.evaluation import model_report
+from lrvq.evaluation.baselines import BASELINES, get_baseline
+from lrvq.evaluation.report import evaluate_predictor, format_flat, format_table, read_json, write_json
+from lrvq.models.lrvq import LRVQ, ForecastPredictor
+from lrvq.sampling import is_scene_coherent
+from lrvq.weights import resolve_checkpoint
+
+__all__ = ["Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset"]
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """K forecasts for every real agent of B scenes, as NumPy arrays in the data's own unit.
+
+    positions: (B, A, K, T, 2) absolute positions, NaN in padding slots (``~mask``)
+    mask:      (B, A) bool, True for the real agents
+    coherent:  True when sample k of every agent of a scene comes from one joint draw of the
+               scene (so joint, scene-level metrics mean something); decided by ``select``
+    unit:      "px" or "m"; step_seconds: time between two future steps
+    select:    how N guesses were reduced to K ("kmeans", "uniform", "none")
+    """
+
+    positions: np.ndarray
+    mask: np.ndarray
+    coherent: bool
+    unit: str
+    step_seconds: float
+    select: str
+
+    @property
+    def num_scenes(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def k(self) -> int:
+        return self.positions.shape[2]
+
+    @property
+    def future_len(self) -> int:
+        return self.positions.shape[3]
+
+    def scene(self, index: int) -> np.ndarray:
+        """(A_i, K, T, 2): the forecasts of scene ``index``'s real agents, padding dropped."""
+        return self.positions[index][self.mask[index]]
+
+
+class Forecaster:
+    """A trained LRVQ forecaster (VQ-VAE + code prior) ready to predict; made by :func:`load`.
+
+    ``model`` is the torch module (:class:`lrvq.models.lrvq.LRVQ`), ``meta`` the checkpoint's
+    metadata, ``source`` the name or path it was loaded from (recorded in results files),
+    ``info`` the facts of the data it was trained on (unit, step, past and future lengths).
+    """
+
+    def __init__(self, model: LRVQ, meta: dict[str, Any], source: str):
+        self.model, self.meta, self.source = model, meta, source
+        self.info: DatasetInfo = info_from_dict(meta["info"])
+        self.dataset: str = meta["config"]["data"]["dataset"]  # the load_dataset spec it was trained on
+
+    def __repr__(self) -> str:
+        return (f"Forecaster({self.source!r}: {self.dataset}, {self.past_len} past -> {self.future_len} "
+                f"future steps of {self.info.step_seconds} s, {self.unit})")
+
+    @property
+    def past_len(self) -> int:
+        return self.info.past_len
+
+    @property
+    def future_len(self) -> int:
+        return self.info.future_len
+
+    @property
+    def unit(self) -> str:
+        return self.info.unit
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: str | torch.device) -> "Forecaster":
+        self.model.to(device)
+        return self
+
+    def predictor(self, samples: int = 200, select: str = "kmeans", steps: int | None = None) -> ForecastPredictor:
+        """The adapter :func:`evaluate` scores (same interface as the baselines)."""
+        is_scene_coherent(select)  # an unknown mode fails here, before any sampling
+        return ForecastPredictor(self.model, samples, select, steps)
+
+    @torch.no_grad()
+    def predict(
+        self,
+        scenes: SceneSet | SceneBatch | np.ndarray | Sequence[np.ndarray],
+        k: int = 20,
+        samples: int = 200,
+        select: str = "kmeans",
+        steps: int | None = None,
+        seed: int = 0,
+        *,
+        mask: np.ndarray | None = None,
+        batch_size: int = 64,
+    ) -> Forecast:
+        """K forecasts per agent: ``samples`` guesses reduced to ``k`` by ``select``.
+
+        ``scenes``: a SceneSet or SceneBatch; a list of per-scene pasts (A_i, Tp, 2); a padded
+        array (B, A, Tp, 2) with ``mask`` (B, A) (default: the agents whose past is all
+        finite, so NaN padding works); or one scene (A, Tp, 2). Positions are absolute, in the
+        model's unit (``self.unit``), Tp = ``self.past_len``. ``select="none"`` draws N = K
+        samples (``samples`` is then unused). ``steps``: reverse diffusion steps (default: the
+        checkpoint's). Scenes are sampled ``batch_size`` at a time from one generator seeded
+        with ``seed``, as :func:`evaluate` does, so the same call gives the same forecasts.
+        """
+        coherent = is_scene_coherent(select)
+        if k < 1 or samples < 1:
+            raise ValueError(f"k and samples must be positive, got k={k}, samples={samples}")
+        past, agent_mask = self._pasts(scenes, mask)
+        device = self.device
+        generator = torch.Generator(device=device).manual_seed(seed)
+        B, A = agent_mask.shape
+        out = torch.full((B, A, k, self.future_len, 2), float("nan"))
+        for start in range(0, B, batch_size):
+            sl = slice(start, start + batch_size)
+            m = agent_mask[sl].to(device)
+            pred = self.model.forecast(past[sl].to(device), m, k, samples, select, steps, generator).cpu()
+            out[sl] = torch.where(m.cpu()[..., None, None, None], pred, out[sl])
+        return Forecast(out.numpy(), agent_mask.numpy(), coherent, self.unit, self.info.step_seconds, select)
+
+    def _pasts(self, scenes, mask) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(past (B, A, Tp, 2) float32, mask (B, A) bool)`` from any accepted input, checked."""
+        if isinstance(scenes, SceneSet):
+            scenes = scenes.scenes
+        if isinstance(scenes, SceneBatch):
+            if mask is not None:
+                raise ValueError("mask is only for plain arrays; a SceneBatch/SceneSet carries its own")
+            if scenes.info.unit != self.unit:
+                raise ValueError(f"scenes are in {scenes.info.unit!r} ({scenes.info.name}), the model in {self.unit!r}")
+            past, agent_mask = scenes.past.float(), scenes.agent_mask.bool()
+        elif isinstance(scenes, (list, tuple)):
+            if mask is not None:
+                raise ValueError("mask is only for a padded (B, A, Tp, 2) array; a list has no padding")
+            past, agent_mask = self._pad(scenes)
+        else:
+            past, agent_mask = self._padded_array(scenes, mask)
+        if past.shape[2] != self.past_len:
+            raise ValueError(f"pasts have {past.shape[2]} steps; this model needs {self.past_len} "
+                             f"(of {self.info.step_seconds} s each)")
+        real = past[agent_mask]
+        if not torch.isfinite(real).all():
+            b, a = agent_mask.nonzero()[(~torch.isfinite(real)).flatten(1).any(1).nonzero()[0, 0]].tolist()
+            raise ValueError(f"scene {b}, agent {a}: past has NaN or infinite values")
+        return torch.where(agent_mask[..., None, None], past, 0.0), agent_mask
+
+    def _pad(self, pasts: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+        if not len(pasts):
+            raise ValueError("no scenes given")
+        arrays = []
+        for i, p in enumerate(pasts):
+            p = np.asarray(p, dtype=np.float32)
+            if p.ndim != 3 or p.shape[2] != 2:
+                raise ValueError(f"scene {i}: past must be (A, Tp, 2), got shape {p.shape}")
+            arrays.append(p)
+        counts = np.array([len(p) for p in arrays])
+        A, Tp = max(int(counts.max()), 1), arrays[0].shape[1]
+        if any(p.shape[1] != Tp for p in arrays):
+            raise ValueError(f"scenes have different past lengths: {sorted({p.shape[1] for p in arrays})}")
+        past = np.zeros((len(arrays), A, Tp, 2), np.float32)
+        for i, p in enumerate(arrays):  # one copy per scene, not per agent
+            past[i, : len(p)] = p
+        return torch.from_numpy(past), torch.from_numpy(np.arange(A)[None, :] < counts[:, None])
+
+    def _padded_array(self, scenes, mask) -> tuple[torch.Tensor, torch.Tensor]:
+        past = np.asarray(scenes, dtype=np.float32)
+        if past.ndim == 3:  # one scene
+            past = past[None]
+            mask = None if mask is None else np.asarray(mask)[None]
+        if past.ndim != 4 or past.shape[-1] != 2:
+            raise ValueError(f"pasts must be (B, A, Tp, 2) or (A, Tp, 2), got shape {past.shape}")
+        if mask is None:
+            mask = np.isfinite(past).all(axis=(2, 3))
+        mask = np.asarray(mask)
+        if mask.shape != past.shape[:2]:
+            raise ValueError(f"mask must be (B, A) = {past.shape[:2]}, got shape {mask.shape}")
+        return torch.from_numpy(past), torch.from_numpy(mask.astype(bool))
+
+
+def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fraction: float = 0.1,
+                 split_seed: int = 0, **reader_options: Any) -> SceneSet:
+    """One split of a dataset as a SceneSet (:func:`lrvq.data.load_dataset`).
+
+    ``spec``: ``sdd``, ``nfl``, ``nba``, ``nba-cle``, ``ethucy:<scene>`` or ``csv:<path>``;
+    ``split``: ``train``, ``val``, ``fit`` (train minus val, cut by ``val_fraction`` and
+    ``split_seed``) or ``test``; ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``.
+    """
+    return lrvq_data.load_dataset(spec, split, data_dir=data_dir, val_fraction=val_fraction,
+                                  split_seed=split_seed, **reader_options)
+
+
+def load(name_or_path: str | Path, device: str | torch.device = "cpu") -> Forecaster:
+    """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
+    stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``."""
+    model, meta = load_forecaster(resolve_checkpoint(str(name_or_path)), str(device))
+    return Forecaster(model, meta, str(name_or_path))
+
+
+@dataclass
+class Results:
+    """Scores of one method on one split (what ``lrvq evaluate`` prints and saves).
+
+    ``horizons`` maps a horizon in seconds (a string, e.g. ``"4.8"``) to per-agent and joint
+    minADE/minFDE (``ade``, ``fde``, ``joint_ade``, ``joint_fde``); a stage-1 report has flat
+    ``metrics`` instead. ``extra`` holds the protocol, timing, seed and method parameters.
+    """
+
+    dataset: str
+    split: str
+    method: str
+    num_scenes: int
+    num_agents: int
+    unit: str
+    k: int | None = None
+    horizons: dict[str, dict[str, float]] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+    checkpoint: str | None = None
+
+    _ORDER = ("dataset", "split", "method", "k", "num_scenes", "num_agents", "unit", "horizons",
+              "metrics", "extra", "checkpoint")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Results":
+        unknown = set(d) - set(cls._ORDER)
+        if unknown:
+            raise ValueError(f"not a results record: unknown fields {sorted(unknown)}")
+        return cls(**d)
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> "Results":
+        return cls.from_dict(read_json(path))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record, fields in a fixed order; empty optional fields left out."""
+        out = {}
+        for key in self._ORDER:
+            value = getattr(self, key)
+            if value is None or (key in ("horizons", "metrics", "extra") and not value):
+                continue
+            out[key] = value
+        return out
+
+    def table(self) -> str:
+        """A paper-style text table (one column per horizon), or ``key: value`` lines."""
+        return format_table(self.to_dict()) if self.horizons else format_flat(self.to_dict())
+
+    @property
+    def summary(self) -> str | None:
+        """One line on reconstruction and prior accuracy (``evaluate(..., diagnostics=True)``)."""
+        return self.extra.get("summary")
+
+    def to_json(self, path: str | Path) -> Path:
+        """Write the record to ``path`` atomically (a crash never leaves half a file)."""
+        return write_json(self.to_dict(), path)
+
+    def __str__(self) -> str:
+        return self.table()
+
+
+def evaluate(
+    model: Forecaster | str | Any,
+    scenes: SceneSet,
+    k: int = 20,
+    samples: int = 200,
+    select: str = "kmeans",
+    steps: int | None = None,
+    seed: int = 0,
+    *,
+    batch_size: int | None = None,
+    progress: bool = False,
+    device: str = "cpu",
+    diagnostics: bool = False,
+    fit: SceneSet | None = None,
+    data_dir: str | None = None,
+    dataset: str | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Results:
+    """Score ``model`` on ``scenes``: per-agent and joint minADE/minFDE at every horizon.
+
+    ``model``: a :class:`Forecaster` (``samples`` guesses -> ``k`` by ``select``, ``steps``
+    reverse steps; ``diagnostics`` adds reconstruction and prior code accuracy on the same
+    scenes), a baseline name (``"cv"``: one constant-velocity future, so k is 1;
+    ``"cv-sampled"``: k perturbed ones, its noise fitted on ``fit``, by default the ``fit``
+    split of ``scenes``' dataset read from ``data_dir``), or any predictor with
+    ``predict(batch, k, generator)``. ``batch_size``: scenes per batch (64 for a forecaster, 256
+    otherwise; results are reproducible for a given batch size). ``device`` is for baselines (a
+    forecaster runs where it was loaded). ``dataset`` labels the results
+    (default: the scenes' dataset); ``extra`` is recorded in ``Results.extra``.
+    """
+    if not isinstance(scenes, SceneSet):
+        raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    extra = dict(extra or {})
+    if isinstance(model, Forecaster):
+        predictor = model.predictor(samples, select, steps)
+        method = f"lrvq {samples}->{k} {select}" if select != "none" else f"lrvq N=K={k}"
+        record = evaluate_predictor(
+            predictor, scenes, k, dataset=dataset, method=method, batch_size=batch_size or 64, seed=seed,
+            device=model.device, progress=progress,
+            extra={"checkpoint": model.source, "params": predictor.params(), **extra},
+        )
+        if diagnostics:
+            record["extra"].update(model_report.diagnostics(
+                model.model, scenes, record["extra"]["seconds"], record["num_agents"]))
+        return Results.from_dict(record)
+    if isinstance(model, str):
+        if model not in BASELINES:
+            raise ValueError(f"unknown baseline {model!r} (known: {', '.join(BASELINES)}); "
+                             f"for a trained model pass lrvq.load({model!r})")
+        predictor = get_baseline(model)
+        k = k if predictor.stochastic else 1
+        if predictor.stochastic:
+            # hyper-parameters only ever see train minus validation
+            fit = fit if fit is not None else lrvq_data.load_dataset(scenes.info.name, "fit", data_dir=data_dir)
+            predictor.fit(fit, k=k, seed=seed)
+        extra["params"] = predictor.params()
+        method = model
+    elif callable(getattr(model, "predict", None)):
+        predictor, method = model, None
+    else:
+        raise TypeError(f"cannot evaluate a {type(model).__name__}: pass a Forecaster (lrvq.load), "
+                        f"a baseline name ({', '.join(BASELINES)}) or a predictor")
+    record = evaluate_predictor(predictor, scenes, k, dataset=dataset, method=method,
+                                batch_size=batch_size or 256, seed=seed, device=device, progress=progress,
+                                extra=extra)
+    return Results.from_dict(record)

@@ -1,0 +1,39 @@
+"""Stage-2 report: how well the code prior predicts the posterior codes of true futures.
+
+Code accuracy comes in two forms: ``acc`` (argmax of the predicted x0 equals the posterior
+code, averaged over uniformly drawn diffusion steps) and ``acc_masked`` (the same from fully
+masked tokens, i.e. from the context alone: the prior's single best guess of each code; this is
+the accuracy of Table 2 as we read it). ``loss`` is the diffusion loss at those steps, the
+stage-2 model-selection score.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from lrvq.data.batch import SceneSet
+from lrvq.models.lrvq import LRVQ
+
+
+@torch.no_grad()
+def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: int = 0) -> dict[str, float]:
+    """Validation loss and code accuracies, with seeded steps and noise (comparable over time)."""
+    was = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    gen = torch.Generator(device=device).manual_seed(seed)
+    loss_sum = acc_sum = masked_sum = weight_sum = 0.0
+    for batch in scenes.batches(batch_size):
+        batch = batch.to(device)
+        B, n = batch.num_scenes, float(batch.num_agents)
+        t = torch.randint(1, model.diffusion.steps + 1, (B,), generator=gen, device=device)
+        out = model(batch, t=t, generator=gen)
+        full = torch.full((B,), model.diffusion.steps, dtype=torch.long, device=device)
+        masked = model(batch, t=full, generator=gen)
+        loss_sum += float(out["loss"]) * n
+        acc_sum += float(out["acc"]) * n
+        masked_sum += float(masked["acc"]) * n
+        weight_sum += n
+    model.train(was)
+    w = max(weight_sum, 1.0)
+    return {"loss": loss_sum / w, "acc": acc_sum / w, "acc_masked": masked_sum / w}
