@@ -46,7 +46,7 @@ def run(cmd: list[str], log: Path) -> None:
 
 def folder(args, overrides: list[str]) -> str:
     """Run folder named by what the run is, so Table 2's default rank reuses Table 1's run."""
-    from lrvq.config import Config
+    from lrvq import Config
 
     m = Config.load(args.config, [*args.set, *overrides]).model
     return m.codebook if m.codebook != "low_rank" else f"low_rank_r{m.rank}"

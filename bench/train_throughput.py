@@ -20,11 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lrvq.config import Config
-from lrvq.data import DataError, dataset_info, load_dataset
-from lrvq.data.augment import bucketed_order, rotate_scenes
-from lrvq.data.batch import SceneSet, pack_scenes
-from lrvq.training.vqvae_stage import VQVAEStage
+from lrvq import Config, load_dataset
+from lrvq.data import DataError, SceneSet, bucketed_order, dataset_info, pack_scenes, rotate_scenes
+from lrvq.training import VQVAEStage
 
 ORIGINAL_SDD_AGENTS_PER_S = 8494 / 23.4  # authors' code, this machine, SDD settings
 

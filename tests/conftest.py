@@ -20,3 +20,22 @@ def real_data():
     except DataError:
         pytest.skip("shared data folder not found")
 
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(tmp_path_factory):
+    """A 1-epoch tiny VQ-VAE run and a 2-epoch prior run on it, trained once per test session
+    on synthetic scenes: ``root`` (``root/vqvae``, ``root/prior``), the prior stage, its
+    training summary and the validation scenes."""
+    from types import SimpleNamespace
+
+    from lrvq.training import PriorStage, VQVAEStage, train
+    from tests.synthetic import INFO, scenes, split, tiny_config
+
+    root = tmp_path_factory.mktemp("runs")
+    fit, val = split(scenes(24), n_val=6)
+    s1 = VQVAEStage(tiny_config("train.epochs=1"), INFO)
+    train(s1, s1.settings(), fit, val, root / "vqvae", progress_bar=False)
+    s2 = PriorStage(tiny_config("prior.epochs=2"), INFO, root / "vqvae" / "best.safetensors")
+    summary = train(s2, s2.settings(), fit, val, root / "prior", progress_bar=False)
+    return SimpleNamespace(root=root, prior_stage=s2, prior_summary=summary, val=val)

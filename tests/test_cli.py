@@ -127,3 +127,14 @@ def test_data_info_prints_describe(fake_data, capsys):
     assert cli.main(["data", "info", "missing"]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and captured.err.startswith("lrvq: error: data file")
+
+
+def test_the_command_line_is_the_only_argparse_user():
+    """argparse lives in cli.py alone and no library module imports the command line back."""
+    src = Path(cli.__file__).resolve().parent
+    for path in src.rglob("*.py"):
+        if path.name == "cli.py" and path.parent == src:
+            continue
+        text = path.read_text()
+        assert "argparse" not in text, path
+        assert "lrvq.cli" not in text and "from lrvq import cli" not in text, path

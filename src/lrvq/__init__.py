@@ -15,7 +15,8 @@ does not pay for torch until something needs it.
 __version__ = "0.1.0"
 
 _API = ("Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset")
-__all__ = ["__version__", *_API]
+_CONFIG = "Config"  # lrvq.config.Config: the settings of a training run (configs/*.yaml)
+__all__ = ["__version__", *_API, _CONFIG]
 
 
 def __getattr__(name: str):
@@ -23,8 +24,12 @@ def __getattr__(name: str):
         from lrvq import api
 
         return getattr(api, name)
+    if name == _CONFIG:
+        from lrvq.config import Config
+
+        return Config
     raise AttributeError(f"module 'lrvq' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(list(globals()) + list(_API))
+    return sorted(list(globals()) + list(_API) + [_CONFIG])

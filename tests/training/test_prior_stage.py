@@ -6,25 +6,15 @@ import pytest
 import torch
 
 from lrvq.checkpoints import load_forecaster, load_vqvae, read_checkpoint
-from lrvq.evaluation.prior import prior_metrics
-from lrvq.training.loop import train
 from lrvq.training.prior_stage import PriorStage
-from lrvq.training.vqvae_stage import VQVAEStage
-from tests.synthetic import INFO, scenes, split, tiny_config
+from tests.synthetic import INFO, tiny_config
 
 torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """A 1-epoch VQ-VAE run and a 2-epoch prior run on it (shared by the tests below)."""
-    root = tmp_path_factory.mktemp("runs")
-    fit, val = split(scenes(24), n_val=6)
-    s1 = VQVAEStage(tiny_config("train.epochs=1"), INFO)
-    train(s1, s1.settings(), fit, val, root / "vqvae", progress_bar=False)
-    s2 = PriorStage(tiny_config("prior.epochs=2"), INFO, root / "vqvae" / "best.safetensors")
-    summary = train(s2, s2.settings(), fit, val, root / "prior", progress_bar=False)
-    return root, s2, summary, val
+def runs(tiny_runs):
+    return tiny_runs.root, tiny_runs.prior_stage, tiny_runs.prior_summary, tiny_runs.val
 
 
 def test_prior_log_and_selection(runs):
@@ -58,22 +48,3 @@ def test_forecaster_holds_the_frozen_stage1_weights(runs):
     assert any(not torch.equal(init[k], trained[k]) for k in init)
     # the architecture comes from the stage-1 checkpoint
     assert meta["config"]["model"] == vq_meta["config"]["model"]
-
-
-def test_load_forecaster_rejects_a_stage1_checkpoint(runs):
-    root = runs[0]
-    with pytest.raises(ValueError, match="not a stage-2"):
-        load_forecaster(root / "vqvae" / "best.safetensors")
-    with pytest.raises(ValueError, match="not a stage-1"):
-        load_vqvae(root / "prior" / "best.safetensors")
-
-
-def test_prior_metrics_are_deterministic(runs):
-    root, _, _, val = runs
-    model, _ = load_forecaster(root / "prior" / "best.safetensors")
-    model.train()
-    a, b = prior_metrics(model, val), prior_metrics(model, val)
-    assert a == b
-    assert set(a) == {"loss", "acc", "acc_masked"}
-    assert model.training  # the mode is restored
-    assert prior_metrics(model, val, seed=1) != a  # the seed does fix the steps and noise

@@ -4,6 +4,7 @@
     train = load_dataset("sdd", "fit")      # train minus the seeded validation scenes
 """
 
+from .augment import bucketed_order, rotate_scenes
 from .batch import DatasetInfo, SceneBatch, SceneSet, limit_scenes, pack_scenes
 from .paths import DataError, resolve_data_dir
 from .readers import (
@@ -26,6 +27,7 @@ __all__ = [
     "SceneSet",
     "TrackMeta",
     "TrackWindows",
+    "bucketed_order",
     "dataset_info",
     "load_dataset",
     "load_tracks_csv",
@@ -33,4 +35,5 @@ __all__ = [
     "limit_scenes",
     "pack_scenes",
     "resolve_data_dir",
+    "rotate_scenes",
 ]
