@@ -37,6 +37,12 @@ class ModelConfig:
     beta: float = 0.25  # commitment weight
     scale: float | None = None  # coordinate scale; None: the dataset's default
     lambda_ramp: float = 0.5  # fraction of training over which lambda_xi ramps 0 -> 1 (cosine)
+    lambda_hold: float = 0.0  # fraction of training with lambda_xi = 0 before the ramp starts
+    decoder_context: bool = True  # decoder cross-attends to the past (the paper's G(z_q, Z_q) does not)
+    recon_loss: str = "mse"  # mse (squared error per coordinate) | l2 (mean Euclidean error, the authors')
+    vq_warmup: float = 0.0  # fraction of training over which the VQ-loss weight ramps 0 -> 1 (linear)
+    codebook_init: str = "random"  # random | kmeans (k-means on the first batch's latents)
+    reseed_dead: bool = False  # each epoch, codewords no agent chose are moved onto random latents
 
 
 @dataclass
@@ -55,6 +61,11 @@ class TrainConfig:
     device: str = "cpu"
     out_dir: str = "runs/default"
     grad_clip: float = 1.0
+    schedule: str = "multistep"  # multistep (per epoch, lr_milestones x lr_gamma) | cosine (per step)
+    warmup: float = 0.0  # fraction of optimiser steps with a linear lr warm-up (cosine schedule)
+    min_lr: float = 0.01  # cosine schedule: final lr as a fraction of lr
+    ema: float = 0.0  # decay of an exponential moving average of the weights used for validation
+    # and the best checkpoint (0: off; e.g. 0.999)
 
 
 @dataclass

@@ -19,8 +19,9 @@ per network, see :mod:`lrvq.models.blocks`):
   offsets from the last observed position in normalised units; outputs are scaled back and
   shifted to absolute coordinates.
 
-Loss: ``recon_loss + emb_loss + beta * commit_loss``, recon_loss the MSE in normalised units
-over real agents.
+Loss: ``recon_loss + w * (emb_loss + beta * commit_loss)``, recon_loss the MSE in normalised
+units over real agents (``recon_loss: l2``: the mean Euclidean error, the authors' choice), ``w``
+the VQ-loss weight (1, or ramped by the training stage).
 
 Internally everything runs on the packed real agents (see ``AgentLayout``); the public methods
 take and return the padded (B, A, ...) layout, padded agents getting zeros (or the last observed
@@ -261,7 +262,9 @@ class VQVAE(nn.Module):
             "h_ctx": layout.unpack(h),
         }
 
-    def forward(self, batch_or_tensors: Any, lambda_xi: float | Tensor = 1.0) -> dict[str, Tensor]:
+    def forward(
+        self, batch_or_tensors: Any, lambda_xi: float | Tensor = 1.0, vq_weight: float = 1.0
+    ) -> dict[str, Tensor]:
         """Reconstruct a batch (a SceneBatch, a dict or a (past, future, agent_mask) tuple).
 
         Returns dict(recon (B, A, T, 2) absolute, codes (B, A, T), loss, recon_loss,
@@ -280,8 +283,13 @@ class VQVAE(nn.Module):
         z_q, codes, emb_loss, commit_loss = quantize(z, e)
         y = self._decode_packed(z_q, h, layout)
 
-        recon_loss = F.mse_loss(y, target) if layout.N else y.sum() * 0
-        loss = recon_loss + emb_loss + self.beta * commit_loss
+        if not layout.N:
+            recon_loss = y.sum() * 0
+        elif getattr(self.cfg, "recon_loss", "mse") == "l2":
+            recon_loss = (y - target).norm(dim=-1).mean()
+        else:
+            recon_loss = F.mse_loss(y, target)
+        loss = recon_loss + vq_weight * (emb_loss + self.beta * commit_loss)
         recon = layout.unpack(y * self.scale + last)
         recon = torch.where(layout.agent_mask[:, :, None, None], recon, past[:, :, -1:, :])
         usage = codebook_usage(codes, None, self.codebook_size)
@@ -294,4 +302,6 @@ class VQVAE(nn.Module):
             "commit_loss": commit_loss,
             "perplexity": usage["perplexity"],
             "usage": usage["usage"],
+            "z": z,  # packed (N, T, D_r) pre-quantisation latents of the real agents
+            "codes_packed": codes,
         }

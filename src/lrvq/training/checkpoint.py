@@ -51,10 +51,13 @@ def save_checkpoint(
     model: torch.nn.Module,
     meta: dict[str, Any],
     optimizer: torch.optim.Optimizer | None = None,
+    extra: dict[str, torch.Tensor] | None = None,
 ) -> None:
-    """Write weights (+ optimizer and RNG state when ``optimizer`` is given) atomically."""
+    """Write weights (+ optimizer and RNG state when ``optimizer`` is given, + ``extra``
+    tensors such as the EMA weights under ``ema.*``) atomically."""
     path = Path(path)
     tensors = {f"model.{k}": v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    tensors.update({k: v.detach().contiguous().cpu() for k, v in (extra or {}).items()})
     meta = dict(meta)
     if optimizer is not None:
         sd = optimizer.state_dict()

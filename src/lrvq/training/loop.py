@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DistributedSampler
 from tqdm.auto import tqdm
 
@@ -58,6 +59,10 @@ class LoopSettings:
     threads: int = 2
     device: str = "cpu"
     grad_clip: float = 1.0
+    schedule: str = "multistep"  # multistep | cosine
+    warmup: float = 0.0  # fraction of steps with linear warm-up (cosine)
+    min_lr: float = 0.01  # cosine floor, as a fraction of lr
+    ema: float = 0.0  # EMA decay of the weights for validation and best checkpoint (0: off)
 
 
 class Stage(Protocol):
@@ -72,7 +77,17 @@ class Stage(Protocol):
     def meta(self) -> dict[str, Any]: ...
 
 
-def lr_at(settings: LoopSettings, epoch: int) -> float:
+def lr_at(settings: LoopSettings, epoch: int, step: int = 0, total_steps: int = 1) -> float:
+    """Learning rate at a step: multistep decays per epoch at ``lr_milestones``; cosine decays
+    per optimiser step after a linear warm-up. Both are functions of the position alone, so a
+    resumed run follows the same schedule."""
+    if settings.schedule == "cosine":
+        warm = settings.warmup * total_steps
+        if step < warm:
+            return settings.lr * (step + 1) / warm
+        p = min(1.0, (step - warm) / max(total_steps - warm, 1))
+        floor = settings.min_lr
+        return settings.lr * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p)))
     passed = sum(epoch >= math.ceil(m * settings.epochs) for m in settings.lr_milestones)
     return settings.lr * settings.lr_gamma**passed
 
@@ -133,6 +148,8 @@ def train(
         betas=tuple(settings.betas),
         weight_decay=settings.weight_decay,
     )
+    # EMA of the weights (torch's AveragedModel): validated and saved as the best checkpoint
+    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(settings.ema), use_buffers=True) if settings.ema else None
     last_path, best_path = out_dir / "last.safetensors", out_dir / "best.safetensors"
     start_epoch, best, best_epoch, step = 0, math.inf, -1, 0
     if last_path.exists() and not resume:
@@ -142,6 +159,9 @@ def train(
         load_model_weights(model, tensors)
         load_optimizer_state(optimizer, tensors, meta)
         set_rng_state(tensors, meta["rng"])
+        if ema is not None:
+            ema.module.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("ema.")})
+            ema.n_averaged.fill_(int(meta["train_state"]["step"]))
         state = meta["train_state"]
         start_epoch, best, best_epoch, step = state["epoch"], state["best"], state["best_epoch"], state["step"]
         if ddp.main:
@@ -162,9 +182,7 @@ def train(
     bar = tqdm(range(start_epoch, settings.epochs), desc=f"train {stage.name}", disable=not (progress_bar and ddp.main), initial=start_epoch, total=settings.epochs)
     t_start = time.time()
     for epoch in bar:
-        lr = lr_at(settings, epoch)
-        for g in optimizer.param_groups:
-            g["lr"] = lr
+        lr = lr_at(settings, epoch, step, total_steps)
         gen = torch.Generator().manual_seed(settings.seed * 1_000_003 + epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
@@ -173,8 +191,11 @@ def train(
             indices = torch.arange(len(fit_set))
         net.train()
         sums: dict[str, float] = {}
-        n_batches, n_agents, t_epoch = 0, 0, time.time()
+        n_batches, n_agents, t_epoch, cpu_epoch = 0, 0, time.time(), time.process_time()
         for chunk in bucketed_order(indices, counts, per_rank_batch, gen):
+            lr = lr_at(settings, epoch, step, total_steps)
+            for g in optimizer.param_groups:
+                g["lr"] = lr
             batch = rotate_scenes(fit_set.scenes.select(chunk), settings.rotation_deg, gen).to(ddp.device)
             loss, logs = stage.train_loss(net, batch, progress=step / total_steps)
             optimizer.zero_grad(set_to_none=True)
@@ -182,24 +203,33 @@ def train(
             if settings.grad_clip:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
             optimizer.step()
+            if ema is not None:
+                ema.update_parameters(model)
             step += 1
             n_batches += 1
             n_agents += batch.num_agents
             for k, v in logs.items():
                 sums[k] = sums.get(k, 0.0) + v
+        if hasattr(stage, "end_epoch"):
+            stage.end_epoch(model)  # e.g. re-seeding of dead codewords (state kept in the weights)
+            if ema is not None and getattr(stage, "reseeded", False):
+                ema.update_parameters(model)
         seconds = time.time() - t_epoch
         record: dict[str, Any] = {"epoch": epoch + 1, "step": step, "lr": lr, "seconds": round(seconds, 3),
+                                  "cpu_seconds": round(time.process_time() - cpu_epoch, 3),
                                   "agents_per_s": round(n_agents * ddp.world / max(seconds, 1e-9), 1)}
         record.update({f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()})
         last_epoch = epoch + 1 == settings.epochs
         if ddp.main and ((epoch + 1) % settings.val_every == 0 or last_epoch):
-            val = stage.validate(model, val_set, progress=step / total_steps)
+            scored = ema.module if ema is not None else model
+            val = stage.validate(scored, val_set, progress=step / total_steps)
             record.update({f"val_{k}": v for k, v in val.items()})
             if val[stage.select_key] < best:
                 best, best_epoch = val[stage.select_key], epoch + 1
-                save_checkpoint(best_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record))
+                save_checkpoint(best_path, scored, _meta(stage, epoch + 1, step, best, best_epoch, record))
         if ddp.main:
-            save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record), optimizer)
+            extra = None if ema is None else {f"ema.{k}": v for k, v in ema.module.state_dict().items()}
+            save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record), optimizer, extra)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
             if writer is not None:

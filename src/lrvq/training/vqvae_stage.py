@@ -36,18 +36,26 @@ class VQVAEStage:
             epochs=t.epochs, batch_size=t.batch_size, lr=t.lr, betas=t.betas, weight_decay=t.weight_decay,
             lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=t.rotation_deg,
             val_every=t.val_every, seed=t.seed, threads=t.threads, device=t.device, grad_clip=t.grad_clip,
+            schedule=t.schedule, warmup=t.warmup, min_lr=t.min_lr, ema=t.ema,
         )
 
     def lambda_at(self, progress: float) -> float:
-        """Cosine ramp of lambda_xi from 0 to 1 over the first ``model.lambda_ramp`` of training."""
+        """lambda_xi: 0 for the first ``model.lambda_hold`` of training, then a cosine ramp to 1
+        over the next ``model.lambda_ramp``."""
         if self.cfg.model.codebook != "low_rank":
             return 1.0
         ramp = max(self.cfg.model.lambda_ramp, 1e-9)
-        return float(lambda_ramp(min(1.0, progress / ramp)))
+        return float(lambda_ramp(min(1.0, max(0.0, progress - self.cfg.model.lambda_hold) / ramp)))
+
+    def vq_weight_at(self, progress: float) -> float:
+        """Weight of the embedding + commitment losses: a linear ramp over ``model.vq_warmup``."""
+        warm = self.cfg.model.vq_warmup
+        return 1.0 if warm <= 0 else min(1.0, progress / warm)
 
     def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float):
         self.lambda_xi = self.lambda_at(progress)
-        out = model(batch, self.lambda_xi)
+        out = model(batch, self.lambda_xi, vq_weight=self.vq_weight_at(progress))
+        self._remember_latents(out)
         with torch.no_grad():
             err = (out["recon"] - batch.future).norm(dim=-1).mean(-1)
             ade = float(err[batch.agent_mask].mean())
@@ -58,6 +66,45 @@ class VQVAEStage:
             "ade": ade,
             "lambda_xi": self.lambda_xi,
         }
+
+    # ------------------------------------------------ codebook care (k-means init, dead codes)
+    def _remember_latents(self, out: dict) -> None:
+        if self.cfg.model.codebook_init != "kmeans" and not self.cfg.model.reseed_dead:
+            return
+        z = out["z"].detach().reshape(-1, out["z"].shape[-1])
+        self._latents = z
+        codes = out["codes_packed"].reshape(-1)
+        used = torch.bincount(codes, minlength=self.cfg.model.codebook_size) > 0
+        self._used = used if getattr(self, "_used", None) is None else self._used | used
+        if self.cfg.model.codebook_init == "kmeans" and not getattr(self, "_initialised", False):
+            self._pending_init = True
+
+    @torch.no_grad()
+    def end_epoch(self, model: torch.nn.Module) -> None:
+        """k-means initialisation of the codebook's static table from the first epoch's latents
+        (``model.codebook_init=kmeans``) and re-seeding of the codewords nobody chose during the
+        epoch onto random latents of its last batch (``model.reseed_dead``). Only the static
+        table ``e`` is touched (static and low-rank codebooks)."""
+        self.reseeded = False
+        table = getattr(model.codebook_module, "weight", None)
+        z = getattr(self, "_latents", None)
+        if table is None or z is None or len(z) == 0:
+            return
+        C = table.shape[0]
+        if getattr(self, "_pending_init", False):
+            from sklearn.cluster import KMeans
+
+            seed = int(torch.randint(0, 2**31 - 1, ()).item())  # from the global (saved) RNG
+            centres = KMeans(C, n_init=1, random_state=seed).fit(z.cpu().numpy()[:20000]).cluster_centers_
+            table.copy_(torch.as_tensor(centres, dtype=table.dtype))
+            self._pending_init, self._initialised, self.reseeded = False, True, True
+        elif self.cfg.model.reseed_dead and self._used is not None:
+            dead = (~self._used).nonzero().flatten()
+            if len(dead):
+                pick = torch.randint(0, len(z), (len(dead),))
+                table[dead] = z[pick].to(table.dtype)
+                self.reseeded = True
+        self._used = None
 
     def validate(self, model: torch.nn.Module, val_set: SceneSet, progress: float) -> dict[str, float]:
         self.lambda_xi = self.lambda_at(progress)
