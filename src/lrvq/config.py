@@ -31,6 +31,7 @@ class ModelConfig:
     dropout: float = 0.01
     layers: int = 1  # social-temporal blocks per network
     codebook: str = "low_rank"  # static | full_rank | low_rank
+    static_l2: bool = True  # static codebook rows l2-normalised (the paper's baseline); false: raw
     codebook_size: int = 16  # C
     code_dim: int = 8  # D_r
     rank: int = 8  # r of the low-rank instance codebook
@@ -73,6 +74,7 @@ class PriorConfig:
     steps: int = 100  # Psi
     schedule: str = "linear"  # linear | cosine
     aux_weight: float = 1e-3  # lambda of the auxiliary x0 loss
+    adaptive_aux: bool = False  # scale lambda by 2 - (t-1)/Psi, as VQ-Diffusion's (and the authors') code
     d_model: int = 64
     heads: int = 8
     mlp_dim: int = 128

@@ -124,8 +124,20 @@ def test_static_expanded_codebook_quantizes():
     e = book(h, mask)
     z = torch.randn(2, 3, 4, D)
     _, codes, _, _ = quantize(z, e, mask)
-    brute = torch.cdist(z.reshape(-1, D), book.weight).argmin(-1).reshape(2, 3, 4)
+    brute = torch.cdist(z.reshape(-1, D), book.table()).argmin(-1).reshape(2, 3, 4)
     assert torch.equal(codes, brute)
+
+
+def test_static_codebook_rows_are_l2_normalised_like_low_rank_at_lambda_zero():
+    """The paper's static baseline is the low-rank codebook with the instance part off."""
+    h, mask = _ctx()
+    static = StaticCodebook(C, D)
+    assert torch.allclose(static(h, mask).norm(dim=-1), torch.ones(2, 3, C), atol=1e-5)
+    low = LowRankCodebook(C, D, 2, h.shape[-1], 4, 16)
+    low.weight.data.copy_(static.weight.data)
+    assert torch.allclose(low(h, mask, 0.0)[mask], static(h, mask)[mask], atol=1e-6)
+    raw = StaticCodebook(C, D, l2=False)
+    assert torch.equal(raw(h, mask)[0, 0], raw.weight)
 
 
 def test_usage():

@@ -76,3 +76,54 @@ def test_learning_rate_steps_down_at_milestones():
 
     s = LoopSettings(epochs=10, batch_size=1, lr=1.0, lr_milestones=(0.5, 0.8), lr_gamma=0.5)
     assert [lr_at(s, e) for e in (0, 4, 5, 7, 8, 9)] == [1.0, 1.0, 0.5, 0.5, 0.25, 0.25]
+
+
+def test_cosine_schedule_warms_up_then_decays_to_the_floor():
+    from lrvq.training.loop import LoopSettings
+
+    s = LoopSettings(epochs=10, batch_size=1, lr=1.0, schedule="cosine", warmup=0.1, min_lr=0.01)
+    lrs = [lr_at(s, 0, step, 100) for step in range(100)]
+    assert lrs[0] == pytest.approx(0.1) and lrs[9] == pytest.approx(1.0)  # linear warm-up
+    after = lrs[10:]
+    assert all(a >= b for a, b in zip(after, after[1:]))  # then monotone decay
+    assert after[-1] == pytest.approx(0.01, abs=1e-3)
+
+
+RECIPE = ["train.schedule=cosine", "train.warmup=0.1", "train.ema=0.9",
+          "model.codebook_init=kmeans", "model.reseed_dead=true", "model.lambda_hold=0.2",
+          "model.recon_loss=l2", "model.vq_warmup=0.2"]
+
+
+def test_ema_weights_are_validated_saved_as_best_and_resumed_exactly(tmp_path):
+    fit, val = split(scenes(40))
+    full = VQVAEStage(tiny_config("train.epochs=4", *RECIPE), INFO)
+    train(full, full.settings(), fit, val, tmp_path / "full", progress_bar=False)
+    tensors, meta = read_checkpoint(tmp_path / "full" / "last.safetensors")
+    ema = {k[4:]: v for k, v in tensors.items() if k.startswith("ema.")}
+    live = {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}
+    assert ema.keys() == live.keys() and any(not torch.equal(ema[k], live[k]) for k in ema)
+    best, _ = read_checkpoint(tmp_path / "full" / "best.safetensors")
+    if meta["train_state"]["best_epoch"] == 4:  # the best checkpoint holds the EMA weights
+        assert all(torch.equal(best[f"model.{k}"], ema[k]) for k in ema)
+
+    def crash_after_two(epoch):
+        if epoch == 2:
+            raise Crash
+
+    cut = VQVAEStage(tiny_config("train.epochs=4", *RECIPE), INFO)
+    with pytest.raises(Crash):
+        train(cut, cut.settings(), fit, val, tmp_path / "cut", progress_bar=False, on_epoch_end=crash_after_two)
+    resumed = VQVAEStage(tiny_config("train.epochs=4", *RECIPE), INFO)
+    train(resumed, resumed.settings(), fit, val, tmp_path / "cut", resume=True, progress_bar=False)
+    b, _ = read_checkpoint(tmp_path / "cut" / "last.safetensors")
+    # k-means init happened before the cut and dead-code re-seeding state is per epoch, so the
+    # resumed run equals the uninterrupted one
+    for k in tensors:
+        if k.startswith(("model.", "ema.")):
+            assert torch.equal(tensors[k], b[k]), k
+
+
+def test_log_records_cpu_seconds(tmp_path):
+    _run(tmp_path, epochs=1)
+    record = json.loads((tmp_path / "log.jsonl").read_text())
+    assert record["cpu_seconds"] > 0

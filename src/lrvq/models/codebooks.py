@@ -9,7 +9,9 @@ codebook (B, A, C, D_r) (the static one returns an expanded view of its (C, D_r)
 agents of the instance codebooks get zeros). The same call on packed features (N, Tp, d) with an
 :class:`~lrvq.models.blocks.AgentLayout` returns (N, C, D_r).
 
-* :class:`StaticCodebook`: a learned table ``e`` (C x D_r), used raw as in a standard VQ-VAE.
+* :class:`StaticCodebook`: a learned table ``e`` (C x D_r) shared by all agents, with row-wise
+  l2-normalised rows (``model.static_l2``, the paper's baseline: the low-rank codebook at
+  ``lambda_xi = 0``) or used raw as in a standard VQ-VAE.
 * :class:`FullRankCodebook`: C learned query tokens cross-attend to the agent's context tokens,
   go through a social-temporal block (self-attention among the C tokens, then across the agents
   of the scene), and a Linear to D_r gives the C rows directly; no shared table, ``lambda_xi``
@@ -83,21 +85,27 @@ class Codebook(nn.Module):
 
 
 class StaticCodebook(Codebook):
-    """A learned (C, D_r) table shared by all agents (standard VQ-VAE, used raw)."""
+    """A learned (C, D_r) table shared by all agents: l2-normalised rows (``l2=True``, the
+    paper's static baseline, equal to the low-rank codebook at lambda_xi = 0) or raw (a
+    standard VQ-VAE)."""
 
-    def __init__(self, size: int, dim: int):
+    def __init__(self, size: int, dim: int, l2: bool = True, eps: float = 1e-6):
         super().__init__()
-        self.size, self.dim = size, dim
-        self.weight = nn.Parameter(torch.empty(size, dim).uniform_(-1.0 / size, 1.0 / size))
+        self.size, self.dim, self.l2, self.eps = size, dim, l2, eps
+        init = torch.randn(size, dim) if l2 else torch.empty(size, dim).uniform_(-1.0 / size, 1.0 / size)
+        self.weight = nn.Parameter(init)
+
+    def table(self) -> Tensor:
+        return F.normalize(self.weight, dim=-1, eps=self.eps) if self.l2 else self.weight
 
     def forward(self, h_ctx, agent_mask, lambda_xi=1.0):
         if h_ctx.dim() == 4:
             B, A = h_ctx.shape[:2]
-            return self.weight.expand(B, A, self.size, self.dim)
-        return self.weight.expand(h_ctx.shape[0], self.size, self.dim)
+            return self.table().expand(B, A, self.size, self.dim)
+        return self.table().expand(h_ctx.shape[0], self.size, self.dim)
 
     def forward_packed(self, h_ctx, layout, lambda_xi=1.0):
-        return self.weight.expand(h_ctx.shape[0], self.size, self.dim)
+        return self.table().expand(h_ctx.shape[0], self.size, self.dim)
 
 
 class _TokenConditioner(nn.Module):
@@ -201,7 +209,7 @@ def build_codebook(cfg) -> Codebook:
     layers = getattr(cfg, "codebook_layers", 1)
     social = getattr(cfg, "codebook_social", True)
     if kind == "static":
-        return StaticCodebook(C, D)
+        return StaticCodebook(C, D, l2=getattr(cfg, "static_l2", True))
     if kind == "full_rank":
         return FullRankCodebook(
             C, D, cfg.d_model, cfg.heads, cfg.mlp_dim, cfg.dropout, layers, social

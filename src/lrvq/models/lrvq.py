@@ -29,6 +29,7 @@ class LRVQ(nn.Module):
         self.diffusion = MaskAndReplaceDiffusion(num_classes=C, steps=prior_cfg.steps, schedule=prior_cfg.schedule)
         self.denoiser = CodeDenoiser(C, vqvae.future_len, vqvae.cfg.d_model, prior_cfg)
         self.aux_weight = prior_cfg.aux_weight
+        self.adaptive_aux = bool(getattr(prior_cfg, "adaptive_aux", False))
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         self.chunk_agent_samples = 4096  # sampling works on groups of scenes of about this size
@@ -57,7 +58,8 @@ class LRVQ(nn.Module):
         x_t = self.diffusion.q_sample(codes, t, generator)
         logits = self.denoiser(x_t, t, enc["h_ctx"], mask)  # (B, A, T, C)
         weight = mask[:, :, None].expand_as(codes)
-        loss = self.diffusion.loss(logits, codes, x_t, t, aux_weight=self.aux_weight, weight=weight)
+        loss = self.diffusion.loss(logits, codes, x_t, t, aux_weight=self.aux_weight, weight=weight,
+                                   adaptive_aux=self.adaptive_aux)
         with torch.no_grad():
             hit = (logits.argmax(-1) == codes) & weight
             acc = hit.sum() / weight.sum().clamp_min(1)

@@ -55,7 +55,7 @@ class VQVAEStage:
     def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float):
         self.lambda_xi = self.lambda_at(progress)
         out = model(batch, self.lambda_xi, vq_weight=self.vq_weight_at(progress))
-        self._remember_latents(out)
+        self._remember_latents(out, progress)
         with torch.no_grad():
             err = (out["recon"] - batch.future).norm(dim=-1).mean(-1)
             ade = float(err[batch.agent_mask].mean())
@@ -68,7 +68,7 @@ class VQVAEStage:
         }
 
     # ------------------------------------------------ codebook care (k-means init, dead codes)
-    def _remember_latents(self, out: dict) -> None:
+    def _remember_latents(self, out: dict, progress: float) -> None:
         if self.cfg.model.codebook_init != "kmeans" and not self.cfg.model.reseed_dead:
             return
         z = out["z"].detach().reshape(-1, out["z"].shape[-1])
@@ -76,8 +76,8 @@ class VQVAEStage:
         codes = out["codes_packed"].reshape(-1)
         used = torch.bincount(codes, minlength=self.cfg.model.codebook_size) > 0
         self._used = used if getattr(self, "_used", None) is None else self._used | used
-        if self.cfg.model.codebook_init == "kmeans" and not getattr(self, "_initialised", False):
-            self._pending_init = True
+        if self.cfg.model.codebook_init == "kmeans" and progress == 0.0:
+            self._pending_init = True  # the first step of a run (never again after a resume)
 
     @torch.no_grad()
     def end_epoch(self, model: torch.nn.Module) -> None:
@@ -97,7 +97,7 @@ class VQVAEStage:
             seed = int(torch.randint(0, 2**31 - 1, ()).item())  # from the global (saved) RNG
             centres = KMeans(C, n_init=1, random_state=seed).fit(z.cpu().numpy()[:20000]).cluster_centers_
             table.copy_(torch.as_tensor(centres, dtype=table.dtype))
-            self._pending_init, self._initialised, self.reseeded = False, True, True
+            self._pending_init, self.reseeded = False, True
         elif self.cfg.model.reseed_dead and self._used is not None:
             dead = (~self._used).nonzero().flatten()
             if len(dead):
