@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lrvq.training.stages import VQVAEStage
+from lrvq.training.vqvae_stage import VQVAEStage
 from tests.synthetic import INFO, scenes, tiny_config
 
 
