@@ -48,3 +48,43 @@ def test_loaders_check_the_stage(tiny_runs):
         load_forecaster(root / "vqvae" / "best.safetensors")
     with pytest.raises(ValueError, match="not a stage-1"):
         load_vqvae(root / "prior" / "best.safetensors")
+
+
+def _mlp(width: int = 4):
+    torch.manual_seed(0)
+    return torch.nn.Sequential(torch.nn.Linear(3, width), torch.nn.ReLU(), torch.nn.Linear(width, 2))
+
+
+def _weights(model):
+    return {f"model.{k}": v.detach().clone() for k, v in model.state_dict().items()}
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_weights_are_refused_naming_the_tensor(tmp_path, bad):
+    tensors = _weights(_mlp())
+    tensors["model.2.bias"][0] = bad
+    path = tmp_path / "bad.safetensors"
+    write_tensors(path, tensors, {"stage": "test"})
+    with pytest.raises(ValueError, match=r"bad\.safetensors: weight 2\.bias holds NaN or infinite"):
+        read_checkpoint(path)
+
+
+def test_weights_of_another_architecture_are_a_clear_error(tmp_path):
+    from lrvq.checkpoints import load_model_weights
+
+    path = tmp_path / "small.safetensors"
+    write_tensors(path, _weights(_mlp()), {"stage": "test"})
+    with pytest.raises(ValueError, match=r"small\.safetensors: its weights do not fit .*different model config"):
+        load_model_weights(_mlp(8), read_checkpoint(path)[0], path)
+
+
+def test_export_refuses_to_overwrite_its_source(tmp_path):
+    from lrvq.files import OutputError
+    from lrvq.weights import export_checkpoint
+
+    path = tmp_path / "last.safetensors"
+    write_tensors(path, {**_weights(_mlp()), "optim.0.step": torch.tensor(1.0)}, {"stage": "prior"})
+    before = path.read_bytes()
+    with pytest.raises(OutputError, match="same file as the input"):
+        export_checkpoint(path, path)
+    assert path.read_bytes() == before

@@ -21,7 +21,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from lrvq.config import Config
+from lrvq.config import Config, check_device
 from lrvq.data.batch import DatasetInfo
 from lrvq.files import atomic_write
 from lrvq.models.lrvq import LRVQ
@@ -30,15 +30,20 @@ from lrvq.models.vqvae import VQVAE
 META_KEY = "lrvq"
 
 
-def write_tensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
+def write_tensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any],
+                  inputs: tuple = ()) -> None:
     """The checkpoint format itself: safetensors with the metadata as JSON under ``META_KEY``,
-    written atomically (used by training and by ``lrvq export``)."""
-    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={META_KEY: json.dumps(meta)}))
+    written atomically (used by training and by ``lrvq export``); ``inputs`` may not be
+    overwritten (see :func:`lrvq.files.check_output`)."""
+    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={META_KEY: json.dumps(meta)}), inputs)
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """All tensors and the metadata of a checkpoint; a missing or foreign file is a clear error."""
+    """All tensors and the metadata of a checkpoint; a missing, foreign or damaged file (NaN or
+    infinite weights included) is a clear error."""
     path = Path(path)
+    if path.is_dir():
+        raise FileNotFoundError(f"checkpoint {path} is a folder without best.safetensors")
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     try:
@@ -49,11 +54,40 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str
         raise ValueError(f"{path}: not a readable safetensors checkpoint ({e})") from None
     if text is None:
         raise ValueError(f"{path}: safetensors file without lrvq metadata")
-    return tensors, json.loads(text)
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: its lrvq metadata is not valid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: its lrvq metadata is not a JSON object")
+    check_finite(tensors, path)
+    return tensors, meta
 
 
-def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor]) -> None:
+def check_finite(tensors: dict[str, torch.Tensor], source: str | Path) -> None:
+    """Refuse model weights holding NaN or infinity: they would give blank (NaN) forecasts
+    or crash k-means far from the cause."""
+    bad = [k for k, v in tensors.items()
+           if k.startswith("model.") and v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        more = f" and {len(bad) - 1} more" if len(bad) > 1 else ""
+        raise ValueError(f"{source}: weight {bad[0][len('model.'):]}{more} holds NaN or infinite values; "
+                         "the checkpoint is damaged or its training diverged")
+
+
+def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor], source: str | Path = "checkpoint") -> None:
+    """Copy ``model.*`` tensors into ``model``; weights of another architecture are a clear error."""
     state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        example = wrong[0] if wrong else (missing or unexpected)[0]
+        raise ValueError(
+            f"{source}: its weights do not fit the model built from the config ({len(wrong)} of another size, "
+            f"{len(missing)} missing, {len(unexpected)} extra, e.g. {example}): the checkpoint was trained "
+            "with a different model config (d_model, layers, codebook, ...) or for another dataset")
     model.load_state_dict(state)
 
 
@@ -62,6 +96,41 @@ def info_from_dict(d: dict[str, Any]) -> DatasetInfo:
     d = dict(d)
     d["horizons"] = tuple(d["horizons"])
     return DatasetInfo(**d)
+
+
+def dataset_family(spec: str) -> str:
+    """``"ethucy:eth"`` -> ``"ethucy"``: datasets of one family share unit, rate and lengths."""
+    return str(spec).split(":", 1)[0].strip().lower()
+
+
+def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow: bool = False,
+                  hint: str = "pass --allow-other-dataset to score it anyway", unit: str | None = None) -> None:
+    """Refuse to use a checkpoint on data it was not trained for (another unit, rate or task).
+
+    A checkpoint records its dataset (``info.name``, ``config.data.dataset``) and unit
+    (``info.unit``): an SDD model scores pixels, an ETH/UCY model metres. Scenes of the same
+    family (e.g. another ETH/UCY scene) are fine. ``allow`` turns the error into a warning.
+    ``unit``: the other dataset's unit when it is not a known spec (e.g. synthetic data).
+    """
+    import warnings
+
+    from lrvq.data import dataset_info
+
+    trained = meta.get("info", {}).get("name") or meta.get("config", {}).get("data", {}).get("dataset", "?")
+    trained_unit = meta.get("info", {}).get("unit", "?")
+    if dataset_family(trained) == dataset_family(dataset):
+        return
+    other = unit
+    if other is None:
+        try:
+            other = dataset_info(dataset).unit
+        except Exception:  # an unreadable spec is reported by the data loader itself
+            return
+    message = (f"{source} was trained on {trained} (unit {trained_unit}), not on {dataset} (unit {other}); its "
+               "scores there would mix datasets" + ("" if trained_unit == other else " and units"))
+    if not allow:
+        raise ValueError(f"{message}; {hint}")
+    warnings.warn(message, stacklevel=2)
 
 
 def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, VQVAE]:
@@ -78,14 +147,16 @@ def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Conf
 
 def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
     """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
+    check_device(device, "device")
     tensors, meta, _, model = read_stage(path, "vqvae")
-    load_model_weights(model, tensors)
+    load_model_weights(model, tensors, path)
     return model.to(device).eval(), meta
 
 
 def load_forecaster(path: str | Path, device: str = "cpu") -> tuple[LRVQ, dict[str, Any]]:
     """A trained forecaster (VQ-VAE + prior) from a stage-2 checkpoint, in eval mode."""
+    check_device(device, "device")
     tensors, meta, cfg, vqvae = read_stage(path, "prior")
     model = LRVQ(vqvae, cfg.prior, meta["lambda_xi"])
-    load_model_weights(model, tensors)
+    load_model_weights(model, tensors, path)
     return model.to(device).eval(), meta

@@ -44,8 +44,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    # FileExistsError: ``train`` into a folder that already holds a run, without --resume
-    errors: list[type[BaseException]] = [UsageError, ValueError, FileNotFoundError, FileExistsError, KeyError]
+    # FileExistsError: ``train`` into a folder that already holds a run, without --resume.
+    # Not KeyError: a missing key is a bug to see, not a user error to hide (config keys raise
+    # ConfigError, a ValueError).
+    from lrvq.files import RunFolderLocked
+
+    errors: list[type[BaseException]] = [UsageError, ValueError, FileNotFoundError, FileExistsError, RunFolderLocked]
     try:
         from lrvq.data import DataError
 
@@ -68,6 +72,8 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
                         help="fraction of train scenes held out as val (default: 0.1)")
     parser.add_argument("--split-seed", type=int, default=0,
                         help="seed of the train/val split (default: 0)")
+    parser.add_argument("--allow-other-dataset", action="store_true",
+                        help="score a checkpoint on a dataset of another family or unit (a warning, not an error)")
 
 
 def _load(args: argparse.Namespace, split: str):
@@ -124,6 +130,10 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
+    if args.output:
+        from lrvq.files import check_output
+
+        check_output(args.output)  # before the work: a bad -o fails now, not after the run
     if args.threads:
         import torch
 
@@ -134,6 +144,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
             k=args.k, samples=args.samples, select=args.select, steps=args.steps, limit=args.limit,
             seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
+            allow_other_dataset=args.allow_other_dataset,
         )
     else:
         if not args.method or not args.dataset:
@@ -167,7 +178,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
                        steps: int | None = None, limit: int | None = None, seed: int = 0,
-                       batch_size: int | None = None, device: str = "cpu", progress: bool = True):
+                       batch_size: int | None = None, device: str = "cpu", progress: bool = True,
+                       allow_other_dataset: bool = False):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
     the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes."""
@@ -178,7 +190,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
 
     path = resolve_checkpoint(checkpoint)
     _, meta = read_checkpoint(path)
-    dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit)
+    dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit,
+                                 allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
     forecaster = lrvq.load(checkpoint, device)
@@ -261,15 +274,14 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
     """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked."""
     from pathlib import Path
 
-    from lrvq.checkpoints import read_checkpoint
-    from lrvq.training.loop import train
+    from lrvq.training.loop import resume_state, train
 
     settings = stage.settings()
     last = Path(out) / "last.safetensors"
     if last.exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    if resume and last.exists():
-        state = read_checkpoint(last)[1]["train_state"]
+    state = resume_state(stage, out) if resume else None  # refuses a run of another config
+    if state is not None:
         if state["epoch"] >= settings.epochs:
             print(f"{stage.name}: {out} already finished {state['epoch']} epochs; kept")
             return {"best_path": str(Path(out) / "best.safetensors"), "best": state["best"], "seconds": 0.0}
@@ -327,21 +339,28 @@ def _run_fit(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lrvq.data import dataset_info
-    from lrvq.training.prior_stage import PriorStage
-    from lrvq.training.vqvae_stage import VQVAEStage
+    from lrvq.files import lock_run_folder
 
     cfg = _config(args)
     out = Path(args.out or cfg.train.out_dir)
     fit, val = _fit_val(cfg)
     info = dataset_info(cfg.data.dataset)
     progress = not args.no_progress
+    with lock_run_folder(out):  # one fit per run folder at a time
+        return _fit_locked(args, cfg, out, fit, val, info, progress)
+
+
+def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
+    from lrvq.training.prior_stage import PriorStage
+    from lrvq.training.vqvae_stage import VQVAEStage
+
     s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
     s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
     p = cfg.prior
     results = checkpoint_results(
         s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
         val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, k=p.k, samples=p.samples,
-        select=p.select, steps=args.steps or p.sample_steps, limit=args.eval_limit, seed=cfg.train.seed,
+        select=p.select, steps=args.steps or min(p.sample_steps, p.steps), limit=args.eval_limit, seed=cfg.train.seed,
         device=cfg.train.device, progress=progress,
     )
     print(results.table())
@@ -373,12 +392,17 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
 def _run_predict(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.predict import forecast_csv
+    from lrvq.files import check_output
+
+    check_output(args.output, inputs=[args.input])
 
     model = lrvq.load(args.checkpoint).model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
-    print(f"{len(table)} rows ({agents} agent-windows x {args.k} samples x {model.vqvae.future_len} steps) -> {args.output}")
+    skipped = len(table.attrs.get("skipped", ()))
+    print(f"{len(table)} rows ({agents} agent-windows x {args.k} samples x {model.vqvae.future_len} steps) -> {args.output}"
+          + (f"; {skipped} agent(s) skipped (see the warning above)" if skipped else ""))
     return 0
 
 
@@ -403,7 +427,10 @@ def _run_plot(args: argparse.Namespace) -> int:
     import torch
 
     from lrvq.evaluation import plots
+    from lrvq.files import check_output
 
+    args.output = str(plots.png_path(args.output))
+    check_output(args.output, inputs=[item.split("=", 1)[-1] for item in args.log or []])
     if args.log:
         logs = dict(item.split("=", 1) if "=" in item else (Path(item).parent.name, item) for item in args.log)
         print(f"learning curves -> {plots.plot_curves(logs, args.output)}")
@@ -415,7 +442,7 @@ def _run_plot(args: argparse.Namespace) -> int:
 
     forecaster = lrvq.load(args.checkpoint)
     dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
-                                 args.val_fraction, args.split_seed)
+                                 args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]
     if bad:
         raise UsageError(f"scene index {bad[0]} is outside 0..{len(scenes) - 1} of {dataset}/{scenes.split}")

@@ -15,6 +15,10 @@ from typing import Any
 import yaml
 
 
+class ConfigError(ValueError):
+    """A config value, file or override that cannot be used (the message names the key)."""
+
+
 @dataclass
 class DataConfig:
     dataset: str = "sdd"  # reader spec: sdd, nba, nba-cle, nfl, ethucy:<scene>, csv:<path>
@@ -102,52 +106,221 @@ class Config:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Config":
+    def from_dict(cls, d: dict[str, Any], source: str = "config") -> "Config":
+        """A validated config from nested mappings (a YAML file, a checkpoint's metadata)."""
+        if d is None:
+            d = {}
+        if not isinstance(d, dict):
+            raise ConfigError(f"{source}: expected a mapping of sections (data, model, train, prior), "
+                              f"got {type(d).__name__}")
         cfg = cls()
-        for section, values in (d or {}).items():
-            for key, value in (values or {}).items():
+        for section, values in d.items():
+            if values is None:
+                continue
+            if not isinstance(values, dict):
+                raise ConfigError(f"{source}: section {section!r} must be a mapping of key: value, "
+                                  f"got {type(values).__name__}")
+            for key, value in values.items():
                 cfg.set(f"{section}.{key}", value)
+        cfg.validate()
         return cfg
 
     @classmethod
     def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "Config":
-        """Read a YAML file (or start from defaults) and apply ``key=value`` overrides."""
+        """Read a YAML file (or start from defaults), apply ``key=value`` overrides, validate.
+
+        Every problem is a :class:`ConfigError` naming the file (and YAML line) or the override.
+        """
         cfg = cls()
         if path is not None:
-            text = Path(path).read_text()
+            path = Path(path)
+            if path.is_dir():
+                raise ConfigError(f"config {path} is a directory, expected a YAML file")
+            if not path.is_file():
+                raise ConfigError(f"config file {path} not found")
             try:
-                cfg = cls.from_dict(yaml.safe_load(text) or {})
-            except (KeyError, ValueError, TypeError) as e:
-                raise ValueError(f"{path}: {e}") from None
+                data = yaml.safe_load(path.read_text())
+            except yaml.YAMLError as e:
+                raise ConfigError(f"{path}: not valid YAML: {_yaml_problem(e)}") from None
+            except UnicodeDecodeError:
+                raise ConfigError(f"{path}: not a text (UTF-8) file") from None
+            try:
+                cfg = cls.from_dict(data, source=str(path))
+            except ConfigError as e:
+                msg = str(e)
+                raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
         for item in overrides:
             if "=" not in item:
-                raise ValueError(f"override {item!r} is not of the form section.key=value")
+                raise ConfigError(f"override {item!r} is not of the form section.key=value")
             key, value = item.split("=", 1)
-            cfg.set(key, yaml.safe_load(value))
+            try:
+                parsed = yaml.safe_load(value)
+            except yaml.YAMLError as e:
+                raise ConfigError(f"override {item!r}: the value is not valid YAML: {_yaml_problem(e)}") from None
+            cfg.set(key.strip(), parsed)
+        cfg.validate()
         return cfg
 
     def set(self, dotted: str, value: Any) -> None:
         """Set ``section.key`` to ``value``, converting to the field's type; unknown keys fail."""
         parts = dotted.split(".")
         if len(parts) != 2:
-            raise KeyError(f"config key {dotted!r} must be section.key")
+            raise ConfigError(f"config key {dotted!r} must be section.key")
         section, key = parts
-        if section not in {f.name for f in dataclasses.fields(self)}:
-            raise KeyError(f"unknown config section {section!r}")
+        sections = [f.name for f in dataclasses.fields(self)]
+        if section not in sections:
+            raise ConfigError(f"unknown config section {section!r} in {dotted!r} (known: {', '.join(sections)})")
         obj = getattr(self, section)
         fields = {f.name: f for f in dataclasses.fields(obj)}
         if key not in fields:
-            raise KeyError(f"unknown config key {dotted!r} (known: {', '.join(fields)})")
-        current = getattr(obj, key)
-        if isinstance(current, tuple) and isinstance(value, (list, tuple)):
-            value = tuple(value)
-        elif isinstance(current, bool):
-            value = bool(value)
-        elif isinstance(current, float) and isinstance(value, int):
-            value = float(value)
-        elif current is not None and value is not None and not isinstance(value, type(current)):
-            raise ValueError(f"config key {dotted!r} expects {type(current).__name__}, got {value!r}")
-        setattr(obj, key, value)
+            raise ConfigError(f"unknown config key {dotted!r} (known: {', '.join(fields)})")
+        setattr(obj, key, _convert(dotted, fields[key].type, value))
+
+    def validate(self) -> "Config":
+        """Check every field's type and range (see ``RANGES``); the first problem names its key."""
+        for section in dataclasses.fields(self):
+            obj = getattr(self, section.name)
+            for f in dataclasses.fields(obj):
+                dotted = f"{section.name}.{f.name}"
+                value = _convert(dotted, f.type, getattr(obj, f.name))
+                check = RANGES.get(dotted)
+                if check is not None and value is not None:
+                    ok, wanted = check
+                    items = value if isinstance(value, tuple) else (value,)
+                    if not all(ok(v) for v in items):
+                        raise ConfigError(f"config key {dotted} must be {wanted}, got {value!r}")
+        if self.model.d_model % self.model.heads:
+            raise ConfigError(f"config key model.d_model ({self.model.d_model}) must be a multiple of "
+                              f"model.heads ({self.model.heads})")
+        if self.prior.d_model % self.prior.heads:
+            raise ConfigError(f"config key prior.d_model ({self.prior.d_model}) must be a multiple of "
+                              f"prior.heads ({self.prior.heads})")
+        if len(self.train.betas) != 2:
+            raise ConfigError(f"config key train.betas must be two numbers, got {self.train.betas!r}")
+        if self.prior.select != "none" and self.prior.k > self.prior.samples:
+            raise ConfigError(f"config key prior.k ({self.prior.k}) must be <= prior.samples "
+                              f"({self.prior.samples}) unless prior.select is none")
+        return self
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def _yaml_problem(e: Exception) -> str:
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}" if mark is not None else str(problem)
+
+
+_NUMBER = (int, float)
+
+
+def _convert(dotted: str, annotation: Any, value: Any) -> Any:
+    """``value`` as the field's declared type, or a ConfigError naming ``dotted``.
+
+    Strict where YAML is loose: ``true`` is not an epoch count and ``"5"`` is not an integer;
+    an int (or a string like ``5e-4``, which YAML 1.1 does not read as a number) is accepted
+    for a float field, a list for a tuple field.
+    """
+    text = str(annotation).replace(" ", "")
+    optional = "None" in text.split("|")
+    base = text.split("|")[0] if text.split("|")[0] != "None" else text.split("|")[-1]
+    if value is None:
+        if optional:
+            return None
+        raise ConfigError(f"config key {dotted} must be set (got null)")
+
+    def bad(expected: str) -> ConfigError:
+        return ConfigError(f"config key {dotted} expects {expected}, got {value!r} ({type(value).__name__})")
+
+    if base == "bool":
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if base == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
+                return int(value)
+            raise bad("an integer")
+        return value
+    if base == "float":
+        if isinstance(value, str):  # YAML 1.1 reads 5e-4 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise bad("a number") from None
+        if isinstance(value, bool) or not isinstance(value, _NUMBER):
+            raise bad("a number")
+        return float(value)
+    if base == "str":
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if base.startswith("tuple["):
+        if not isinstance(value, (list, tuple)):
+            raise bad("a list of numbers")
+        if any(isinstance(v, bool) or not isinstance(v, _NUMBER) for v in value):
+            raise bad("a list of numbers")
+        return tuple(float(v) for v in value) if "float" in base else tuple(value)
+    return value  # a type this checker does not know: accepted as given
+
+
+def _at_least(low: float) -> tuple:
+    return (lambda v: v >= low, f">= {low:g}")
+
+
+_POSITIVE = (lambda v: v > 0, "> 0")
+_FRACTION = (lambda v: 0 <= v < 1, "in [0, 1)")
+_SEED = (lambda v: 0 <= v < 2**32, "an integer in [0, 2^32)")
+
+
+def _one_of(*names: str) -> tuple:
+    return (lambda v: v in names, "one of " + ", ".join(names))
+
+
+# Allowed values of every numeric (and enumerated) setting, checked when a config is built.
+# A new field gets its type checked from its annotation; add a line here for its range.
+RANGES: dict[str, tuple] = {
+    "data.val_fraction": _FRACTION,
+    "data.split_seed": _SEED,
+    "data.dataset": (lambda v: bool(v.strip()), "a dataset spec"),
+    "model.d_model": _at_least(1), "model.heads": _at_least(1), "model.mlp_dim": _at_least(1),
+    "model.dropout": _FRACTION, "model.layers": _at_least(1),
+    "model.codebook": _one_of("static", "full_rank", "low_rank"),
+    "model.codebook_size": _at_least(2), "model.code_dim": _at_least(1), "model.rank": _at_least(1),
+    "model.beta": _at_least(0), "model.scale": _POSITIVE,
+    "model.lambda_ramp": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "train.epochs": _at_least(1), "train.batch_size": _at_least(1), "train.lr": _POSITIVE,
+    "train.betas": _FRACTION, "train.weight_decay": _at_least(0),
+    "train.lr_milestones": (lambda v: 0 <= v <= 1, "fractions in [0, 1]"), "train.lr_gamma": _POSITIVE,
+    "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.val_every": _at_least(1),
+    "train.seed": _SEED, "train.threads": _at_least(1), "train.grad_clip": _at_least(0),
+    "train.device": (lambda v: v == "cpu" or v == "mps" or v == "cuda" or
+                     (v.startswith("cuda:") and v[5:].isdigit()), "cpu, cuda, cuda:N or mps"),
+    "train.out_dir": (lambda v: bool(v.strip()), "a folder path"),
+    "prior.steps": _at_least(1), "prior.schedule": _one_of("linear", "cosine"),
+    "prior.aux_weight": _at_least(0), "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
+    "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
+    "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
+    "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.val_every": _at_least(1),
+    "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _one_of("kmeans", "uniform", "none"),
+    "prior.sample_steps": _at_least(1),
+}
+
+
+def check_device(device: str, key: str = "train.device") -> str:
+    """``device`` if this machine has it; a clear error (naming ``key``) instead of a torch crash."""
+    import torch
+
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"{key}={device}, but this machine has no CUDA device (torch "
+                              f"{torch.__version__}); use cpu")
+        index = int(device[5:]) if device[5:].isdigit() else 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"{key}={device}, but this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif device == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+        raise ConfigError(f"{key}=mps, but MPS is not available on this machine; use cpu")
+    elif device not in ("cpu", "mps") and not device.startswith("cuda"):
+        raise ConfigError(f"{key}={device!r} is not a device (cpu, cuda, cuda:N or mps)")
+    return device

@@ -1,24 +1,94 @@
-"""Atomic file writes: a crash (even ``kill -9``) leaves the old file or the new one, never half.
+"""Safe output files: checked before any work starts, written atomically, never clobbering.
 
-Everything the project writes that a later run reads (checkpoints, caches, results, forecasts)
-goes through :func:`atomic_write`: the content is written to a temporary file in the target's
-folder, flushed to disk, and moved into place with ``os.replace``.
+Everything the project writes (checkpoints, caches, results, forecasts, plots, exports) goes
+through :func:`atomic_write`: the content is written to a temporary file in the target's
+folder, flushed to disk, and moved into place with ``os.replace``, so a crash (even ``kill
+-9``) leaves the old file or the new one, never half.
+
+Before that, :func:`check_output` refuses targets that ``os.replace`` would silently destroy
+or that cannot work: an existing directory, FIFO, socket or device node (``-o /dev/null`` as
+root would otherwise replace the device with a regular file), one of the command's own inputs
+(``-o`` equal to ``-i``), a parent that is a file, or a folder we may not write. A symlink is
+written *through*: its target file is replaced and the link is kept. Commands call
+``check_output`` on their outputs before reading data or models, so a bad ``-o`` fails in a
+second, not after an hour of evaluation; ``atomic_write`` calls it again as the last guard.
+Run folders get an exclusive lock (:func:`lock_run_folder`) so two trainings cannot write
+into one.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Iterator
 
 
-def atomic_write(path: str | Path, write: Callable[[str], None]) -> Path:
-    """Call ``write(tmp_path)`` to produce the content, then move it to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+class OutputError(ValueError):
+    """An output path that lrvq refuses to write (the message says why)."""
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device node"
+    return "not a regular file"
+
+
+def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output") -> Path:
+    """The real file an output will be written to (symlinks followed); refuse unsafe targets.
+
+    Raises :class:`OutputError` naming the path when the target exists and is not a regular
+    file, is one of ``inputs``, has a parent that is not a folder, or cannot be written.
+    Creates nothing.
+    """
+    given = Path(path)
+    if str(path) == "" or given.name in ("", ".", ".."):
+        raise OutputError(f"{what} {str(path)!r} is not a file name")
+    real = Path(os.path.realpath(given))  # write through symlinks; a dangling one makes its target
+    try:
+        st = os.stat(real)
+    except (FileNotFoundError, NotADirectoryError):  # the parent check below explains the latter
+        st = None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        shown = f"{given}" + (f" (a link to {real})" if real != given.absolute() else "")
+        raise OutputError(f"{what} {shown} is {_kind(st.st_mode)}; give a file path (nothing was written)")
+    for source in inputs:
+        src = Path(source)
+        if src.exists() and Path(os.path.realpath(src)) == real:
+            raise OutputError(f"{what} {given} is the same file as the input {src}; choose another output path")
+    parent = real.parent
+    while not parent.exists():  # the first existing ancestor decides whether we may create it
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{what} {given}: {parent} is a file, not a folder, so it cannot hold {given.name}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {given}: no permission to write in {parent}")
+    return real
+
+
+def atomic_write(path: str | Path, write: Callable[[str], None], inputs: Iterable[str | Path] = ()) -> Path:
+    """Call ``write(tmp_path)`` to produce the content, then move it to ``path``.
+
+    ``path`` is checked with :func:`check_output` first (a symlink is written through).
+    Returns the path as given.
+    """
+    real = check_output(path, inputs)
+    try:
+        real.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"output {path}: cannot create folder {real.parent} ({e.strerror})") from None
+    fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -27,12 +97,69 @@ def atomic_write(path: str | Path, write: Callable[[str], None]) -> Path:
         write(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        os.replace(tmp, real)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
+    return Path(path)
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
     return atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n"))
+
+
+def read_json_file(path: str | Path, what: str = "JSON file") -> Any:
+    """``json.loads`` of a file, with the file named in the error."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({what}): {e}") from None
+
+
+class RunFolderLocked(RuntimeError):
+    """Another process is writing into the same run folder."""
+
+
+@contextlib.contextmanager
+def lock_run_folder(folder: str | Path) -> Iterator[Path]:
+    """Hold an exclusive lock on ``folder`` (created if needed) while the block runs.
+
+    A second process that tries to lock the same folder (training or ``fit``) fails at once
+    with :class:`RunFolderLocked` instead of interleaving its checkpoints with ours. The lock
+    is an ``flock`` on ``folder/.train.lock``: the kernel releases it when the process dies, so a
+    ``kill -9`` never leaves a stale lock. Re-entrant within one process.
+    """
+    folder = Path(folder)
+    key = os.path.realpath(folder)
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield folder
+        finally:
+            _HELD[key] -= 1
+        return
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"run folder {folder} is a file")
+    folder.mkdir(parents=True, exist_ok=True)
+    handle = open(folder / LOCK_NAME, "a")
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise RunFolderLocked(
+                    f"run folder {folder} is in use by another lrvq process (training or fit); "
+                    f"wait for it or choose another output folder") from None
+            raise
+        _HELD[key] = 1
+        try:
+            yield folder
+        finally:
+            del _HELD[key]
+    finally:
+        handle.close()
+
+
+_HELD: dict[str, int] = {}  # folders this process holds, with nesting depth
+LOCK_NAME = ".train.lock"

@@ -69,3 +69,35 @@ def test_dataset_cache_identical_faster_and_invalidated(tmp_path, write_sdd):
     write_sdd(tmp_path, "test", n_scenes=5)
     os.utime(path, ns=(10**9, 10**9))
     assert len(load_dataset("sdd", "test", data_dir=tmp_path)) == 5
+
+
+@pytest.mark.parametrize("damage", ["truncate", "zero"])
+def test_damaged_npz_is_a_miss_and_is_rebuilt(tmp_path, damage):
+    """A truncated or zeroed entry (BadZipFile inside numpy) must not break every later run."""
+    src = tmp_path / "src.txt"
+    src.write_text("x")
+    build = lambda: {"a": np.arange(1000.0)}  # noqa: E731
+    cached_arrays("toy", "test", {}, 1, [src], build)
+    path = entry_path("toy", "test", {}, 1)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2] if damage == "truncate" else b"\0" * len(data))
+    assert cached_arrays("toy", "test", {}, 1, [src], build)["a"].sum() == np.arange(1000.0).sum()
+    with np.load(path) as z:  # rebuilt: readable again
+        assert z["a"].shape == (1000,)
+
+
+def test_user_csv_is_keyed_on_content(tmp_path):
+    """An edited CSV with the same size and mtime is not served stale."""
+    path = tmp_path / "t.csv"
+    lines = ["frame,agent_id,x,y"] + [f"{f},a,{f}.0,1.0" for f in range(25)]
+    path.write_text("\n".join(lines) + "\n")
+    st = path.stat()
+    first = load_dataset(f"csv:{path}", "test")
+    path.write_text("\n".join(lines).replace(",1.0", ",2.0") + "\n")  # same size
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))  # same mtime
+    assert path.stat().st_size == st.st_size and path.stat().st_mtime_ns == st.st_mtime_ns
+    assert len(load_dataset(f"csv:{path}", "test")) == len(first)
+    from lrvq.data import load_tracks_csv
+
+    origin = load_tracks_csv(path).meta.origin
+    assert np.allclose(origin[:, 1], 2.0)  # the new y, not the cached 1.0

@@ -2,6 +2,7 @@ import os
 import re
 
 import pytest
+import torch
 
 from lrvq.data import DataError, load_dataset, load_tracks_csv
 from lrvq.data.paths import cache_dir
@@ -31,7 +32,9 @@ def test_windows_and_meta(tmp_path):
     assert meta.agent_ids.tolist()[0] == ["a", "b"]
     assert meta.frames(2, 3).tolist() == [20, 30, 40]
     b = scenes.scenes
-    assert b.past[2, 1, 0].tolist() == [2.0, 2.0] and b.future[2, 0, -1].tolist() == [21.0, 1.0]
+    # coordinates are relative to each window's float64 origin; absolute = relative + origin
+    o = torch.from_numpy(meta.origin[2]).float()
+    assert (b.past[2, 1, 0] + o).tolist() == [2.0, 2.0] and (b.future[2, 0, -1] + o).tolist() == [21.0, 1.0]
     info = scenes.info
     assert (info.past_len, info.future_len, info.unit, info.step_seconds) == (8, 12, "m", 0.4)
 

@@ -1,11 +1,25 @@
-"""The shipped SDD model reproduces the subset evaluation recorded in docs/results.
+"""The shipped SDD model reproduces the subset evaluation recorded in docs/results, on any CPU.
 
 docs/results/sdd_shipped_subset.json is written by
 ``lrvq evaluate --checkpoint sdd --limit 40 --steps 10 --seed 0 --threads 1 --output docs/results/sdd_shipped_subset.json``;
-this test reruns the same evaluation and compares every number.
+this test reruns the same evaluation.
+
+What is compared how:
+
+- reconstruction (no sampling): exactly, every digit;
+- the same run twice on this machine: bit-identical, sampled metrics included (determinism);
+- sampled metrics against the record: float rounding differs between CPU models (the record was
+  made on another CPU than, e.g., an AMD EPYC), which flips some categorical draws, so another
+  machine's numbers behave like another seed's. The tolerance per metric is
+  ``3 * sqrt(2) * sd``, sd being the seed-to-seed standard deviation of this evaluation
+  measured over 6 seeds by ``python bench/seed_spread.py`` (docs/results/sdd_shipped_subset_seeds.json,
+  on an AMD EPYC: sd ADE 0.25, FDE 0.78, joint ADE 0.28, joint FDE 0.45 px): the difference of
+  two independent draws has sd ``sqrt(2) * sd``, and 3 of those is exceeded by chance about
+  once in 370 runs. A model or protocol change moves these numbers far more.
 """
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -15,19 +29,41 @@ from lrvq.weights import WEIGHTS_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 RECORD = ROOT / "docs" / "results" / "sdd_shipped_subset.json"
+SPREAD = ROOT / "docs" / "results" / "sdd_shipped_subset_seeds.json"
+COMMAND = ["evaluate", "--checkpoint", "sdd", "--steps", "10", "--seed", "0", "--threads", "1", "--no-progress"]
 
 
-def test_shipped_sdd_model_reproduces_recorded_subset(real_data, tmp_path):
+def tolerance(metric: str) -> float:
+    """3 * sqrt(2) * the measured seed-to-seed sd of ``metric`` (see the module docstring)."""
+    return 3 * math.sqrt(2) * json.loads(SPREAD.read_text())["sd"][metric]
+
+
+@pytest.fixture
+def shipped_sdd(real_data):
     if not (WEIGHTS_DIR / "sdd.safetensors").exists():
         pytest.skip("no shipped SDD weights")
+
+
+def test_shipped_sdd_model_reproduces_recorded_subset(shipped_sdd, tmp_path):
     out = tmp_path / "subset.json"
-    code = main(["evaluate", "--checkpoint", "sdd", "--limit", "40", "--steps", "10", "--seed", "0",
-                 "--threads", "1", "--no-progress", "--output", str(out)])
-    assert code == 0
+    assert main([*COMMAND, "--limit", "40", "--output", str(out)]) == 0
     ours, recorded = json.loads(out.read_text()), json.loads(RECORD.read_text())
     assert (ours["num_scenes"], ours["num_agents"]) == (recorded["num_scenes"], recorded["num_agents"])
+    for name in ("recon_ade", "recon_fde"):  # deterministic: every digit
+        assert ours["extra"]["reconstruction"][name] == recorded["extra"]["reconstruction"][name]
     for h, metrics in recorded["horizons"].items():
         for name, value in metrics.items():
-            assert ours["horizons"][h][name] == pytest.approx(value, rel=1e-3, abs=1e-3), (h, name)
-    for name in ("recon_ade", "recon_fde"):
-        assert ours["extra"]["reconstruction"][name] == pytest.approx(recorded["extra"]["reconstruction"][name], rel=1e-3)
+            assert abs(ours["horizons"][h][name] - value) <= tolerance(name), (h, name, ours["horizons"][h][name])
+    assert ours["extra"]["machine"]["cpu"]  # every results file says which CPU made it
+
+
+def test_shipped_sdd_evaluation_is_deterministic_on_one_machine(shipped_sdd, tmp_path):
+    """Same seed, same machine: identical numbers, sampled ones included."""
+    runs = []
+    for i in range(2):
+        out = tmp_path / f"run{i}.json"
+        assert main([*COMMAND, "--limit", "6", "--output", str(out)]) == 0
+        runs.append(json.loads(out.read_text()))
+    assert runs[0]["horizons"] == runs[1]["horizons"]
+    assert runs[0]["extra"]["reconstruction"] == runs[1]["extra"]["reconstruction"]
+    assert runs[0]["extra"]["prior"] == runs[1]["extra"]["prior"]

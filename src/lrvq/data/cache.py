@@ -2,9 +2,11 @@
 
 Each entry is one uncompressed ``.npz`` (plain arrays, loaded with ``allow_pickle=False``) whose
 file name hashes the dataset name, split, reader options and reader version. Inside it a
-fingerprint lists every source file's path, size and modification time (ns); if any of them
-changes the entry is rebuilt and overwritten. Size+mtime (not a content hash) keeps a cache hit
-free of reading the sources. Writes go to a temporary file in the same folder, then
+fingerprint lists every source file's path, size and modification time (ns), plus a content
+hash for user CSV files; if any of them changes the entry is rebuilt and overwritten. The
+shipped datasets are keyed on size+mtime only, which keeps a cache hit free of reading the
+sources (hashing all of SDD, NFL and NBA would cost seconds per run); a user CSV is small and
+can be edited without changing either, so it is hashed. A damaged entry is a miss. Writes go to a temporary file in the same folder, then
 ``os.replace``, so a crash or a failed parse never leaves a partial or wrong entry.
 """
 
@@ -30,13 +32,25 @@ def _savez(tmp: str, arrays: dict) -> None:
         np.savez(f, **arrays)
 
 
-def fingerprint(sources: list[Path]) -> np.ndarray:
-    """One string per source file: path, size and mtime in ns."""
+def fingerprint(sources: list[Path], content: bool = False) -> np.ndarray:
+    """One string per source file: path, size and mtime in ns, and with ``content`` a BLAKE2
+    hash of the bytes (user files can be edited without changing size or mtime)."""
     rows = []
     for path in sources:
         st = Path(path).stat()
-        rows.append(f"{Path(path).resolve()}|{st.st_size}|{st.st_mtime_ns}")
+        row = f"{Path(path).resolve()}|{st.st_size}|{st.st_mtime_ns}"
+        if content:
+            row += f"|{_content_hash(Path(path))}"
+        rows.append(row)
     return np.array(rows, dtype=str)
+
+
+def _content_hash(path: Path) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def entry_path(name: str, split: str, options: dict, version: int, root: Path | None = None) -> Path:
@@ -58,24 +72,28 @@ def cached_arrays(
     version: int,
     sources: list[Path],
     build: Callable[[], dict[str, np.ndarray]],
+    content_hash: bool = False,
 ) -> dict[str, np.ndarray]:
     """Return ``build()``'s arrays, from the cache when the sources are unchanged.
 
-    ``build`` raising leaves the cache untouched. A cache folder that cannot be written only
-    costs a warning: the arrays are still returned.
+    ``content_hash``: also compare a hash of the sources' bytes (for user CSVs, which are
+    small; the shipped datasets keep size+mtime so a hit reads nothing). ``build`` raising
+    leaves the cache untouched. A damaged entry (truncated, zeroed, not an npz) is a miss and
+    is rebuilt. A cache folder that cannot be written only costs a warning: the arrays are
+    still returned.
     """
     path = entry_path(name, split, options, version)
-    fp = fingerprint(sources)
+    fp = fingerprint(sources, content=content_hash)
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:
                 if FINGERPRINT_KEY in z.files and np.array_equal(z[FINGERPRINT_KEY], fp):
                     return {k: z[k] for k in z.files if k != FINGERPRINT_KEY}
-        except (OSError, ValueError, EOFError):
-            pass  # unreadable entry: rebuild it
+        except Exception:  # BadZipFile, OSError, ValueError, EOFError, ...: rebuild the entry
+            pass
     arrays = build()
     try:
         atomic_write(path, lambda tmp: _savez(tmp, {**arrays, FINGERPRINT_KEY: fp}))
-    except OSError as e:
+    except (OSError, ValueError) as e:  # ValueError: lrvq.files.OutputError
         warnings.warn(f"could not write cache entry {path}: {e}", stacklevel=2)
     return arrays

@@ -93,12 +93,11 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
     """The cached flat arrays of one published split (``source``) of a dataset."""
     if kind == "csv":
         path = Path(arg).expanduser().resolve()
-        if not path.is_file():
-            raise DataError(f"tracks file {path} not found")
+        tracks_csv.check_tracks_file(path)
         window = {k: opts[k] for k in _CSV_WINDOW_OPTIONS}
         return cached_arrays(
             f"csv-{path.stem}", "all", {**window, "path": str(path)}, tracks_csv.VERSION, [path],
-            lambda: tracks_csv.window_tracks_csv(path, **window),
+            lambda: tracks_csv.window_tracks_csv(path, **window), content_hash=True,
         )
     root = resolve_data_dir(data_dir)
     if kind == "sdd":
@@ -173,6 +172,10 @@ class TrackMeta:
     agent_ids:   (B, A) agent_id of each slot, "" for padding (same padding as the SceneSet)
     frame_step:  frames between two steps; step ``k`` of scene ``b`` is frame
                  ``start_frame[b] + k * frame_step`` (past steps first, then future)
+    tracks:      every agent track of the file (``track_scene``, ``track_agent``, ``track_rows``,
+                 ``track_last_frame``, ``track_final_run``), windowed or not
+    origin:      (B, 2) float64 offset of each window: the SceneSet's coordinates are relative
+                 to it (re-centred before the float32 cast), absolute = relative + origin
 
     For a carved split index with the batch's ``scene_ids``: ``meta.agent_ids[batch.scene_ids]``.
     """
@@ -181,6 +184,8 @@ class TrackMeta:
     start_frame: np.ndarray
     agent_ids: np.ndarray
     frame_step: int
+    origin: np.ndarray | None = None
+    tracks: dict | None = None  # per-agent summary (``track_*`` arrays of tracks_csv)
 
     def frames(self, scene_index: int, num_steps: int) -> np.ndarray:
         """Frame numbers of the first ``num_steps`` steps of one window."""
@@ -206,7 +211,8 @@ def load_tracks_csv(path: str | Path, **options: Any) -> TrackWindows:
     mask = batch.agent_mask.numpy()
     ids = np.full(mask.shape, "", dtype=arrays["agent_id"].dtype)
     ids[mask] = arrays["agent_id"]  # row-major mask order is the packing order
-    meta = TrackMeta(arrays["scene"], arrays["start_frame"], ids, int(arrays["frame_step"]))
+    meta = TrackMeta(arrays["scene"], arrays["start_frame"], ids, int(arrays["frame_step"]), arrays["origin"],
+                     {k: v for k, v in arrays.items() if k.startswith("track_")})
     return TrackWindows(SceneSet(batch, "test"), meta)
 
 

@@ -8,23 +8,35 @@ scene per (scene value, start frame).
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .ethucy import cut_windows, gather
+from .ethucy import cut_windows
 from .paths import DataError
 
-VERSION = 1
+VERSION = 2  # 2: windows re-centred in float64 (``origin``)
+MAX_FRAME = 2**53  # frames are parsed as float64: larger integers are not exact
+FLOAT64_TOLERANCE = 1e-3  # coordinates whose float64 spacing exceeds this (in the unit) are refused
 REQUIRED = ("frame", "agent_id", "x", "y")
 NAN_WORDS = {"nan", "-nan", "+nan", "na", "n/a", "null", "none"}
 
 
+def check_tracks_file(path: Path) -> None:
+    """A readable regular file, or an error that says what the path is instead."""
+    if path.is_dir():
+        raise DataError(f"tracks file {path} is a directory, expected a CSV file")
+    if not path.exists():
+        raise DataError(f"tracks file {path} not found")
+    if not path.is_file():
+        raise DataError(f"tracks file {path} is not a regular file (a FIFO or device?)")
+
+
 def _read_text_table(path: Path) -> pd.DataFrame:
     """All cells as stripped strings; row ``i`` is line ``i + 2`` (blank lines are kept as rows)."""
-    if not path.is_file():
-        raise DataError(f"tracks file {path} not found")
+    check_tracks_file(path)
     try:
         df = pd.read_csv(
             path, dtype=str, keep_default_na=False, skip_blank_lines=False, skipinitialspace=True
@@ -83,7 +95,12 @@ def parse_tracks_csv(path: Path, frame_step: int | None = None) -> dict:
         raise DataError(f"{path}: no data rows after the header")
     (frame, p1), (x, p2), (y, p3) = (_numbers(df, c) for c in ("frame", "x", "y"))
     problems = p1 + p2 + p3
-    frac = np.isfinite(frame) & (frame != np.round(frame))
+    huge = np.isfinite(frame) & (np.abs(frame) >= MAX_FRAME)
+    if huge.any():
+        k = int(np.flatnonzero(huge)[0])
+        problems.append((int(df.index[k]), "frame", f"frame {df['frame'].iloc[k]!r} is too large "
+                         f"(frame numbers must be below 2^53 to be exact)"))
+    frac = np.isfinite(frame) & (frame != np.round(frame)) & ~huge
     if frac.any():
         k = int(np.flatnonzero(frac)[0])
         problems.append((int(df.index[k]), "frame", f"frame {df['frame'].iloc[k]!r} is not an integer"))
@@ -165,14 +182,59 @@ def window_tracks_csv(
             f"future_len {future_len}) at frame_step {step} for at least {min_agents} agent(s) at "
             f"once; the longest track run is {longest} frames{rows['frame_step_note']}"
         )
-    traj = gather(rows["xy"], w.rows, length)
+    _check_precision(path, rows)
+    tracks = _track_summary(rows, step)
+    traj = rows["xy"][w.rows[:, None] + np.arange(length)]  # float64: re-centred before the cast
     first = np.cumsum(w.counts) - w.counts
+    # Re-centre each window in float64 on its first agent's last observed position, before
+    # anything is cast to float32: UTM-like coordinates (5e6 m) would otherwise be quantised
+    # to 0.5 m. Forecasts add the origin back in float64 (``TrackMeta.origin``).
+    origin = traj[first, past_len - 1].astype(np.float64)
+    traj = traj - np.repeat(origin, w.counts, axis=0)[:, None, :]
+    span = float(np.abs(traj).max()) if traj.size else 0.0
+    if span > 1e6:
+        warnings.warn(f"{path}: agents of one window are up to {span:.3g} apart; float32 keeps only "
+                      f"~{np.spacing(np.float32(span)):.2g} of precision at that distance", stacklevel=2)
+    traj = traj.astype(np.float32)
     return {
         "past": traj[:, :past_len],
         "future": traj[:, past_len:],
+        "origin": origin,
         "counts": w.counts.astype(np.int64),
         "scene": rows["scene"][w.rows[first]],
         "start_frame": w.start_t.astype(np.int64),
         "agent_id": rows["agent_id"][w.rows],
         "frame_step": np.array(step, np.int64),
+        **tracks,
+    }
+
+
+def _check_precision(path: Path, rows: dict) -> None:
+    """Refuse coordinates so large that even float64 cannot resolve FLOAT64_TOLERANCE."""
+    size = np.abs(rows["xy"])
+    k = np.unravel_index(int(np.argmax(size)), size.shape)
+    if np.spacing(size[k]) > FLOAT64_TOLERANCE:
+        column = "xy"[k[1]]
+        raise DataError(
+            f"{path}: line {rows['line'][k[0]]}, column {column!r}: coordinate {rows['xy'][k]:.6g} is too "
+            f"large to forecast (float64 resolves only {np.spacing(size[k]):.2g} there); subtract an "
+            "offset from the coordinates first")
+
+
+def _track_summary(rows: dict, step: int) -> dict[str, np.ndarray]:
+    """One entry per agent track (``track_*`` arrays): its scene, id, number of rows, last
+    frame and the length of its final unbroken run at ``step``, so a forecast can say which
+    agents it skipped and why."""
+    code, frame = rows["agent_code"], rows["frame"]
+    brk = np.ones(len(frame), bool)
+    brk[1:] = (code[1:] != code[:-1]) | (np.diff(frame) != step)
+    run_id = np.cumsum(brk) - 1
+    run_len = np.bincount(run_id)
+    last = np.flatnonzero(np.r_[code[1:] != code[:-1], True])  # last row of each track
+    return {
+        "track_scene": rows["scene"][last],
+        "track_agent": rows["agent_id"][last],
+        "track_rows": np.bincount(code)[code[last]].astype(np.int64),
+        "track_last_frame": frame[last].astype(np.int64),
+        "track_final_run": run_len[run_id[last]].astype(np.int64),
     }

@@ -14,11 +14,12 @@ from typing import Any
 
 import torch
 
-from lrvq.checkpoints import load_forecaster, load_vqvae
+from lrvq.checkpoints import check_dataset, load_forecaster, load_vqvae
 from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
 from lrvq.data.batch import SceneSet, limit_scenes
 from lrvq.evaluation.prior import prior_metrics
 from lrvq.evaluation.reconstruction import reconstruction_metrics
+from lrvq.evaluation.report import machine
 from lrvq.models.lrvq import LRVQ
 
 
@@ -30,11 +31,16 @@ def load_split(
     val_fraction: float = 0.1,
     split_seed: int = 0,
     limit: int | None = None,
+    allow_other_dataset: bool = False,
+    source: str = "checkpoint",
 ) -> tuple[str, SceneSet]:
     """``(spec, scenes)``: a split of ``dataset`` (default: the checkpoint's own dataset), cut
-    with the checkpoint's validation fraction and seed when it records them."""
+    with the checkpoint's validation fraction and seed when it records them. A dataset of
+    another family or unit than the checkpoint's is refused unless ``allow_other_dataset``
+    (see :func:`lrvq.checkpoints.check_dataset`)."""
     data = meta["config"]["data"]
     dataset = dataset or data["dataset"]
+    check_dataset(meta, dataset, source, allow=allow_other_dataset)
     scenes = lrvq_data.load_dataset(dataset, split, data_dir=data_dir,
                           val_fraction=data.get("val_fraction", val_fraction),
                           split_seed=data.get("split_seed", split_seed))
@@ -52,7 +58,7 @@ def reconstruction_report(path: str | Path, meta: dict[str, Any], scenes: SceneS
     metrics = reconstruction_metrics(model, scenes, meta.get("lambda_xi", 1.0))
     return {"dataset": dataset, "split": scenes.split, "method": f"reconstruction ({path.name})",
             "num_scenes": len(scenes), "num_agents": metrics.pop("num_agents"), "unit": scenes.info.unit,
-            "metrics": metrics, "checkpoint": checkpoint}
+            "metrics": metrics, "checkpoint": checkpoint, "extra": {"machine": machine()}}
 
 
 def diagnostics(model: LRVQ, scenes: SceneSet, seconds: float, num_agents: int) -> dict[str, Any]:

@@ -17,6 +17,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Arc, Circle, Rectangle  # noqa: E402
 
+from lrvq.files import atomic_write  # noqa: E402
+
 FT = 28 / 94  # LED's "metres" per foot on the NBA court
 YD = 0.9144
 
@@ -76,7 +78,7 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, 
     """Learning curves of one or more runs (label -> log.jsonl): train loss and validation score."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, log in logs.items():
-        rows = [json.loads(line) for line in Path(log).read_text().splitlines() if line.strip()]
+        rows = _read_log(log)
         epochs = [r["epoch"] for r in rows]
         axes[0].plot(epochs, [r["train_loss"] for r in rows], label=label)
         val_keys = keys or tuple(k for k in ("val_recon_ade", "val_loss") if any(k in r for r in rows))
@@ -92,10 +94,37 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, 
     return _save(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
-    fig.tight_layout()
+def _read_log(log: str | Path) -> list[dict]:
+    """The records of a ``log.jsonl``; a bad line is an error naming file and line."""
+    log = Path(log)
+    if not log.is_file():
+        raise FileNotFoundError(f"log {log} not found" + (" (it is a directory)" if log.is_dir() else ""))
+    rows = []
+    for n, line in enumerate(log.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{log}: line {n}: not valid JSON ({e.msg})") from None
+    if not rows or not all("epoch" in r and "train_loss" in r for r in rows):
+        raise ValueError(f"{log}: not an lrvq training log (expected lines with epoch and train_loss)")
+    return rows
+
+
+def png_path(path: str | Path) -> Path:
+    """The file a figure is written to: ``path`` with ``.png`` added when it has no suffix
+    (matplotlib would add it silently, and the printed path would not exist)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return path if path.suffix else path.with_name(path.name + ".png")
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Write the figure through the safe atomic writer; the format follows the suffix."""
+    fig.tight_layout()
+    path = png_path(path)
+    fmt = path.suffix[1:].lower()
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format=fmt))
+    finally:
+        plt.close(fig)
     return path

@@ -6,10 +6,13 @@ window ("now": the agents seen in all of the scene's last ``past_len`` frames); 
 ``all_windows`` every window is forecast. The output has one row per (window, agent, sample,
 step): ``scene, agent_id, obs_end_frame, sample, step, frame, x, y``, where ``frame`` is the
 frame number the forecast position is for (``obs_end_frame + step * frame_step``).
+Agents that cannot be forecast are never dropped silently: a warning (stderr) names each, with
+the reason, and ``table.attrs["skipped"]`` lists them.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +21,39 @@ import torch
 from tqdm.auto import tqdm
 
 from lrvq.data import load_tracks_csv
-from lrvq.files import atomic_write
+from lrvq.files import atomic_write, check_output
+
+
+def skipped_agents(meta, chosen: np.ndarray, past_len: int, all_windows: bool) -> pd.DataFrame:
+    """Agents of the input that get no forecast, with the reason: ``scene, agent_id, reason``.
+
+    An agent is forecast when it is seen in every one of a forecast window's ``past_len``
+    frames; otherwise it has too few rows, a gap (or another frame step) in its last frames,
+    or a track that ends before its scene's latest window ("now").
+    """
+    t = meta.tracks
+    seen = set(zip(np.repeat(meta.scene[chosen], meta.agent_ids.shape[1]), meta.agent_ids[chosen].reshape(-1)))
+    end_of_scene: dict = {}
+    if not all_windows:
+        for sc, start in zip(meta.scene[chosen], meta.start_frame[chosen]):
+            end_of_scene[sc] = int(start) + (past_len - 1) * meta.frame_step
+    rows = []
+    for sc, agent, n, last, run in zip(t["track_scene"], t["track_agent"], t["track_rows"],
+                                       t["track_last_frame"], t["track_final_run"]):
+        if (sc, agent) in seen:
+            continue
+        if n < past_len:
+            why = f"only {n} frame(s), a forecast needs the last {past_len}"
+        elif run < past_len:
+            why = (f"its last {past_len} frames are not consecutive at frame_step={meta.frame_step} "
+                   f"(a gap, or another frame step): only the last {run} are")
+        elif sc in end_of_scene and last != end_of_scene[sc]:
+            why = (f"its track ends at frame {last}, the scene's latest window at frame {end_of_scene[sc]} "
+                   "(use all_windows / --all-windows to forecast every window)")
+        else:
+            why = "not in any forecast window"
+        rows.append((str(sc), str(agent), why))
+    return pd.DataFrame(rows, columns=["scene", "agent_id", "reason"])
 
 
 def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
@@ -43,6 +78,7 @@ def forecast_csv(
     batch_size: int = 64,
     progress: bool = True,
 ) -> pd.DataFrame:
+    check_output(output_path, inputs=[input_path])  # before any work; never overwrite the input
     vq = model.vqvae
     windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
     scenes, meta = windows.scenes, windows.meta
@@ -55,8 +91,8 @@ def forecast_csv(
         batch = scenes.scenes.select(torch.from_numpy(idx))
         pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
         b, a = batch.agent_mask.nonzero(as_tuple=True)
-        xy = pred[b, a].numpy()  # (n, K, T, 2)
         win = idx[b.numpy()]
+        xy = pred[b, a].double().numpy() + meta.origin[win][:, None, None, :]  # (n, K, T, 2), absolute
         end = meta.start_frame[win] + (vq.past_len - 1) * meta.frame_step
         n = len(win)
         parts.append(pd.DataFrame({
@@ -70,5 +106,11 @@ def forecast_csv(
             "y": xy[..., 1].reshape(-1),
         }))
     table = pd.concat(parts, ignore_index=True)
-    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False))
+    skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)
+    table.attrs["skipped"] = skipped
+    if len(skipped):
+        shown = "; ".join(f"{a!r}{f' (scene {s!r})' if s else ''}: {r}" for s, a, r in skipped.head(5).itertuples(index=False))
+        more = f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""
+        warnings.warn(f"{input_path}: {len(skipped)} agent(s) got no forecast: {shown}{more}", stacklevel=2)
+    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=[input_path])
     return table

@@ -13,7 +13,6 @@ How each number is averaged is stated in :mod:`lrvq.metrics` (and copied into
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any, Protocol, Sequence
@@ -21,8 +20,9 @@ from typing import Any, Protocol, Sequence
 import torch
 from tqdm.auto import tqdm
 
+from lrvq.config import check_device
 from lrvq.data.batch import SceneBatch, SceneSet
-from lrvq.files import write_json_atomic
+from lrvq.files import read_json_file, write_json_atomic
 from lrvq.metrics import PROTOCOL, MetricAccumulator
 
 
@@ -53,6 +53,7 @@ def evaluate_predictor(
     The sampling generator is seeded with ``seed`` and consumed in batch order, so a run is
     reproducible for a given batch size.
     """
+    check_device(str(device), "device")
     generator = torch.Generator(device=device).manual_seed(seed)
     acc = MetricAccumulator(sceneset.info)
     start = time.perf_counter()
@@ -78,6 +79,7 @@ def evaluate_predictor(
             "seconds": round(time.perf_counter() - start, 3),
             "batch_size": batch_size,
             "seed": seed,
+            "machine": machine(),
             **(extra or {}),
         },
     }
@@ -135,4 +137,21 @@ def write_json(results: dict[str, Any], path: str | Path) -> Path:
 
 
 def read_json(path: str | Path) -> dict[str, Any]:
-    return json.loads(Path(path).read_text())
+    return read_json_file(path, "results file")
+
+
+def machine() -> dict[str, Any]:
+    """Where a result was computed: sampled numbers differ slightly between CPU models (float
+    rounding flips some categorical draws), so every results file records the CPU."""
+    import platform
+
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith(("model name", "hardware", "processor\t: arm")):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu or platform.processor() or platform.machine(), "machine": platform.machine(),
+            "torch": torch.__version__, "threads": torch.get_num_threads()}

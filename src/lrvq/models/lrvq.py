@@ -80,6 +80,9 @@ class LRVQ(nn.Module):
         None: the config's ``prior.sample_steps``.
         """
         vq = self.vqvae
+        if steps is not None and not 1 <= int(steps) <= self.diffusion.steps:
+            raise ValueError(f"steps (reverse diffusion steps, --steps) must be in [1, {self.diffusion.steps}] "
+                             f"for this model (it was trained with prior.steps={self.diffusion.steps}), got {steps}")
         layout = AgentLayout(agent_mask)
         B, A, S = layout.B, layout.A, num_samples
         h = vq.encode_context(past, layout)
@@ -126,6 +129,9 @@ class LRVQ(nn.Module):
             a = int(slots.max()) + 1
             guesses = self.sample(past[idx, :a], agent_mask[idx, :a], n, steps=steps, generator=generator)
             out[idx, :a] = reduce_samples(guesses, k, select, generator=generator)
+        if not bool(torch.isfinite(out).all()):
+            raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
+                             "or extreme coordinates, or the weights are damaged); nothing was written")
         return out
 
 

@@ -31,7 +31,9 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DistributedSampler
 from tqdm.auto import tqdm
 
+from lrvq.config import check_device
 from lrvq.data.augment import bucketed_order, rotate_scenes
+from lrvq.files import lock_run_folder
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.training.checkpoint import (
     load_model_weights,
@@ -122,6 +124,61 @@ class Distributed:
             dist.barrier()
 
 
+# Settings a resumed run may change: how long and where it runs, and how it is evaluated.
+# Everything else (model, data, optimiser, seeds) must match the run being continued.
+SAFE_TO_CHANGE = frozenset({
+    "train.epochs", "prior.epochs", "train.val_every", "prior.val_every", "train.threads", "train.device",
+    "train.out_dir", "data.data_dir", "prior.samples", "prior.k", "prior.select", "prior.sample_steps",
+})
+# The config sections that decide what a stage trains (stage 1 ignores the prior section).
+STAGE_SECTIONS = {"vqvae": ("data", "model", "train"), "prior": ("data", "model", "train", "prior")}
+
+
+def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
+    """``key: old -> new`` for every setting that differs from the run being continued."""
+    from lrvq.config import Config
+
+    old = Config.from_dict(saved_meta.get("config", {})).to_dict()  # fields added since: defaults
+    new_meta = stage.meta()
+    new = new_meta["config"]
+    changes = []
+    for section in STAGE_SECTIONS.get(stage.name, tuple(new)):
+        for key, value in new.get(section, {}).items():
+            dotted = f"{section}.{key}"
+            before = old.get(section, {}).get(key)
+            if dotted not in SAFE_TO_CHANGE and _plain(before) != _plain(value):
+                changes.append(f"{dotted}: {before!r} -> {value!r}")
+    if "vqvae" in new_meta and saved_meta.get("vqvae") is not None:
+        same = Path(os.path.realpath(saved_meta["vqvae"])) == Path(os.path.realpath(new_meta["vqvae"]))
+        if not same:
+            changes.append(f"--vqvae: {saved_meta['vqvae']} -> {new_meta['vqvae']}")
+    return changes
+
+
+def _plain(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def resume_state(stage: Stage, out_dir: str | Path) -> dict[str, Any] | None:
+    """The training state of the run in ``out_dir`` (None when there is none), after checking
+    that it is the same run: a changed model, data or training setting is an error naming the
+    keys (only :data:`SAFE_TO_CHANGE` may differ), so a resumed or "finished" run never mixes
+    two configs or compares the scores of two datasets."""
+    last = Path(out_dir) / "last.safetensors"
+    if not last.exists():
+        return None
+    meta = read_checkpoint(last)[1]
+    if meta.get("stage") not in (None, stage.name):
+        raise ValueError(f"{out_dir} holds a {meta.get('stage')} run, not a {stage.name} run")
+    changes = config_changes(meta, stage)
+    if changes:
+        raise ValueError(
+            f"{out_dir} holds a {stage.name} run with another config, so it cannot be resumed or "
+            f"reused: {'; '.join(changes)}. Only {', '.join(sorted(SAFE_TO_CHANGE))} may change; "
+            "choose another output folder for a new run")
+    return meta["train_state"]
+
+
 def train(
     stage: Stage,
     settings: LoopSettings,
@@ -138,8 +195,21 @@ def train(
     to simulate a crash at that point).
     """
     out_dir = Path(out_dir)
+    if len(val_set) == 0:
+        raise ValueError("the validation split is empty, so no checkpoint could be selected: use "
+                         "data.val_fraction > 0 (or a dataset with a val split)")
+    if len(fit_set) == 0:
+        raise ValueError("the training split is empty: nothing to train on")
+    check_device(settings.device)
     torch.set_num_threads(settings.threads)
     ddp = Distributed(settings.device)
+    if not ddp.main:
+        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp)
+    with lock_run_folder(out_dir):  # a second process training into out_dir fails at once
+        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp)
+
+
+def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp) -> dict[str, Any]:
     seed_everything(settings.seed)
     model = stage.model.to(ddp.device)
     optimizer = torch.optim.AdamW(
@@ -155,8 +225,9 @@ def train(
     if last_path.exists() and not resume:
         raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another output folder")
     if resume and last_path.exists():
+        resume_state(stage, out_dir)  # same config, or an error naming what changed
         tensors, meta = read_checkpoint(last_path)
-        load_model_weights(model, tensors)
+        load_model_weights(model, tensors, last_path)
         load_optimizer_state(optimizer, tensors, meta)
         set_rng_state(tensors, meta["rng"])
         if ema is not None:

@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from lrvq.checkpoints import load_vqvae
+from lrvq.checkpoints import check_dataset, load_vqvae
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.prior import prior_metrics
@@ -29,6 +29,9 @@ class PriorStage:
     def __init__(self, cfg: Config, info: DatasetInfo, vqvae_path: str | Path):
         seed_everything(cfg.train.seed)
         vqvae, vq_meta = load_vqvae(vqvae_path)
+        # a prior learns the codes of its data: a VQ-VAE of another dataset is refused
+        check_dataset(vq_meta, info.name, vqvae_path, hint="train the prior on a VQ-VAE of that dataset",
+                      unit=info.unit)
         self.cfg, self.info, self.vqvae_path = cfg, info, str(vqvae_path)
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
         self.cfg.model = Config.from_dict(vq_meta["config"]).model

@@ -30,13 +30,16 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True)
     when ``half``: how the shipped files are made. Loading casts back to float32, since
     ``load_state_dict`` copies into the model's own float32 parameters."""
     from lrvq.checkpoints import read_checkpoint, write_tensors
+    from lrvq.files import check_output
 
-    tensors, meta = read_checkpoint(resolve_checkpoint(str(source)))
+    source_path = resolve_checkpoint(str(source))
+    check_output(target, inputs=[source_path])  # never strip a checkpoint in place
+    tensors, meta = read_checkpoint(source_path)
     model = {k: v.half() if half and v.is_floating_point() else v for k, v in tensors.items() if k.startswith("model.")}
     if not model:
         raise ValueError(f"{source}: checkpoint has no model weights")
     meta = {k: v for k, v in meta.items() if k not in ("optimizer", "rng")}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
     target = Path(target)
-    write_tensors(target, model, meta)
+    write_tensors(target, model, meta, inputs=(source_path,))
     return target

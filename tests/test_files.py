@@ -1,0 +1,88 @@
+"""The safe output writer and the run-folder lock (lrvq.files), on targets made in tmp folders only."""
+
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+
+from lrvq.files import OutputError, RunFolderLocked, atomic_write, check_output, lock_run_folder
+
+
+def _write(text):
+    return lambda tmp: open(tmp, "w").write(text)
+
+
+def test_fifo_is_refused_and_kept(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputError, match="FIFO"):
+        atomic_write(fifo, _write("x"))
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="making a device node needs root")
+def test_device_node_is_refused_and_kept(tmp_path):
+    node = tmp_path / "null"
+    os.mknod(node, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    with pytest.raises(OutputError, match="device node"):
+        atomic_write(node, _write("x"))
+    assert stat.S_ISCHR(os.lstat(node).st_mode)
+
+
+def test_symlink_is_written_through(tmp_path):
+    target = tmp_path / "real.txt"
+    target.write_text("old")
+    link = tmp_path / "link.txt"
+    link.symlink_to(target)
+    atomic_write(link, _write("new"))
+    assert link.is_symlink() and target.read_text() == "new"
+
+
+def test_symlink_to_a_fifo_is_refused(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    link = tmp_path / "link"
+    link.symlink_to(fifo)
+    with pytest.raises(OutputError, match="a link to .*FIFO"):
+        check_output(link)
+
+
+def test_output_equal_to_an_input_is_refused(tmp_path):
+    src = tmp_path / "in.csv"
+    src.write_text("data")
+    with pytest.raises(OutputError, match="same file as the input"):
+        atomic_write(tmp_path / "." / "in.csv", _write("x"), inputs=[src])
+    assert src.read_text() == "data"
+
+
+def test_directory_and_parent_file_are_refused_before_anything_is_made(tmp_path):
+    with pytest.raises(OutputError, match="is a directory"):
+        check_output(tmp_path)
+    f = tmp_path / "file"
+    f.write_text("")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        check_output(f / "sub" / "out.json")
+    assert not (tmp_path / "new").exists()
+    check_output(tmp_path / "new" / "deeper" / "out.json")  # creatable: fine, and nothing made
+    assert not (tmp_path / "new").exists()
+
+
+def test_run_folder_lock_refuses_a_second_process(tmp_path):
+    run = tmp_path / "run"
+    with lock_run_folder(run):
+        with lock_run_folder(run):  # re-entrant in one process (fit holds it around train)
+            pass
+        code = "from lrvq.files import lock_run_folder\nwith lock_run_folder(%r): pass" % str(run)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+        assert r.returncode != 0 and "RunFolderLocked" in r.stderr
+    r = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert r.returncode == 0  # released
+
+
+def test_lock_error_type_is_a_user_error():
+    from lrvq.cli import _user_errors
+
+    assert RunFolderLocked in _user_errors() and KeyError not in _user_errors()
