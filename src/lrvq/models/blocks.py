@@ -46,17 +46,22 @@ class AgentLayout:
     Packed agents are ordered scene by scene, agent by agent (row-major over the mask).
     """
 
-    def __init__(self, agent_mask: Tensor):
+    def __init__(self, agent_mask: Tensor, index: Tensor | None = None):
+        """``index``: optional packing order, the flattened ``B*A`` position of each packed row
+        (every real agent once); default row-major."""
         if agent_mask.dim() != 2:
             raise ValueError(f"agent_mask must be (B, A), got {tuple(agent_mask.shape)}")
         self.agent_mask = agent_mask.bool()
         self.B, self.A = agent_mask.shape
         flat = self.agent_mask.reshape(-1)
-        self.index = flat.nonzero().squeeze(1)  # (N,) positions in the flattened B*A grid
+        row_major = index is None
+        self.index = flat.nonzero().squeeze(1) if row_major else index  # (N,) positions in B*A
         self.N = int(self.index.numel())
-        self.is_dense = self.N == self.B * self.A
+        self.is_dense = row_major and self.N == self.B * self.A
         self.scene = torch.div(self.index, self.A, rounding_mode="floor")  # (N,) scene of agent
         self._social_cache: dict | None = None
+        # set by repeat(agent_major=True): (S, [(row_start, row_stop, agents per scene), ...])
+        self.sample_blocks: tuple[int, list[tuple[int, int, int]]] | None = None
 
     @property
     def device(self) -> torch.device:
@@ -85,15 +90,35 @@ class AgentLayout:
             return self.pack(cond)
         raise ValueError(f"cond must be (B, c) or (B, A, c), got {tuple(cond.shape)}")
 
-    def repeat(self, samples: int) -> tuple["AgentLayout", Tensor]:
+    def repeat(self, samples: int, agent_major: bool = False) -> tuple["AgentLayout", Tensor]:
         """Layout of ``samples`` copies of every scene, scenes ordered (B, S) -> B*S.
 
         Returns the new layout and ``source`` (N*S,): for every packed agent of the new layout,
         the index of the same agent in this layout's packing (to gather per-agent tensors such
-        as the context or the codebook without recomputing them).
+        as the context or the codebook without recomputing them). Packed rows are ordered
+        scene copy by scene copy, or with ``agent_major`` agent by agent with the ``samples``
+        copies of each agent adjacent (``source`` is then ``arange(N).repeat_interleave(S)``), so
+        per-agent work can treat an agent's samples as one block (see ``fold_memory``).
         """
-        mask = self.agent_mask.unsqueeze(1).expand(self.B, samples, self.A)
-        rep = AgentLayout(mask.reshape(self.B * samples, self.A))
+        mask = self.agent_mask.unsqueeze(1).expand(self.B, samples, self.A).reshape(self.B * samples, self.A)
+        if agent_major:
+            # scenes sorted by agent count, so scenes of equal count are one contiguous slice of
+            # rows and the social attention runs per slice without padding or masks
+            counts = self.agent_mask.sum(1)
+            order = torch.sort(counts[self.scene], stable=True).indices  # packed agents
+            pos = self.index.index_select(0, order)
+            b = torch.div(pos, self.A, rounding_mode="floor")
+            s = torch.arange(samples, device=self.device)
+            index = ((b[:, None] * samples + s) * self.A + (pos % self.A)[:, None]).reshape(-1)
+            rep = AgentLayout(mask, index)
+            sizes = torch.unique_consecutive(counts[self.scene][order], return_counts=True)
+            start, blocks = 0, []
+            for count, agents in zip(*(v.tolist() for v in sizes)):
+                blocks.append((start, start + agents * samples, count))
+                start += agents * samples
+            rep.sample_blocks = (samples, blocks)
+            return rep, order.repeat_interleave(samples)
+        rep = AgentLayout(mask)
         slot = torch.full((self.B * self.A,), -1, dtype=torch.long, device=self.device)
         slot[self.index] = torch.arange(self.N, device=self.device)
         b = torch.div(rep.scene, samples, rounding_mode="floor")
@@ -111,10 +136,12 @@ class AgentLayout:
                 rows = multi.index_select(0, self.scene).nonzero().squeeze(1)  # packed rows
                 sub_mask = self.agent_mask[multi]
             m = sub_mask.shape[0]
-            slot = self.index.new_empty(0)
-            if m:
-                flat = sub_mask.reshape(-1)
-                slot = flat.nonzero().squeeze(1)  # position of each selected agent in (m, A)
+            # position of each selected packed row in the (m, A) grid of multi-agent scenes
+            # (any packing order: a scene's rank among the selected scenes, then the agent slot)
+            rank = torch.cumsum(multi.long(), 0) - 1
+            picked = self.index if rows is None else self.index.index_select(0, rows)
+            scene = torch.div(picked, self.A, rounding_mode="floor")
+            slot = rank.index_select(0, scene) * self.A + picked % self.A
             self._social_cache = dict(
                 rows=rows,
                 scenes=m,
@@ -189,6 +216,10 @@ class MultiHeadAttention(nn.Module):
 
     def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         """Self-attention over the second-to-last axis of ``x`` (n, L, d)."""
+        if mask is None and not torch.is_grad_enabled():  # inference: see _attend_bmm
+            n, L, _ = x.shape
+            o = _attend_bmm(self.qkv(x).view(n, L, 3, self.heads, self.head_dim), L)
+            return self.out(o.view(n, self.heads, L, self.head_dim).transpose(1, 2).reshape(n, L, self.d))
         q, k, v = self._heads(self.qkv(x), 3)
         return self._merge(self._attend(q, k, v, mask))
 
@@ -203,12 +234,63 @@ class MultiHeadAttention(nn.Module):
         k, v = self._heads(kv, 2)
         return self._merge(self._attend(q, k, v, None))
 
+    def fold_memory(self, memory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Fold the key/value projections of a memory (m, Lm, d) into the query and output
+        projections, for many query rows per memory entry (S samples of one agent).
+
+        With ``q_h = x Wq_h^T + bq_h`` the scores are ``q_h . k_hj = x (Wq_h^T k_hj) + bq_h . k_hj``
+        and the output ``sum_hj p_hj (Wo_h v_hj) + bo``: per memory entry one (d, H*Lm) score
+        matrix, its bias (H*Lm,) and one (H*Lm, d) value matrix, computed once and reused by
+        every query row and every reverse step. The same function as ``forward_cross``,
+        regrouped (equal up to float rounding). Returns ``(scores_w, scores_b, values)``.
+        """
+        m, Lm, d = memory.shape
+        H, hd = self.heads, self.head_dim
+        k, v = self.kv(memory).view(m, Lm, 2, H, hd).unbind(2)  # (m, Lm, H, hd)
+        scale = hd**-0.5
+        wq = self.q.weight.view(H, hd, d) * scale
+        scores_w = torch.einsum("hcd,mjhc->mdhj", wq, k).reshape(m, d, H * Lm)
+        scores_b = torch.einsum("hc,mjhc->mhj", self.q.bias.view(H, hd) * scale, k).reshape(m, 1, H * Lm)
+        values = torch.einsum("ehc,mjhc->mhje", self.out.weight.view(d, H, hd), v).reshape(m, H * Lm, d)
+        return scores_w, scores_b, values
+
+    def forward_cross_folded(self, x: Tensor, folded: tuple[Tensor, Tensor, Tensor]) -> Tensor:
+        """x (m*G, L, d), G consecutive rows per memory entry -> (m*G, L, d); ``folded`` from
+        :meth:`fold_memory`. Two batched (G*L, d) matmuls per entry, no per-row gathers."""
+        scores_w, scores_b, values = folded
+        m, d, HL = scores_w.shape
+        n, L, _ = x.shape
+        scores = torch.baddbmm(scores_b, x.reshape(m, -1, d), scores_w)  # (m, G*L, H*Lm)
+        p = torch.softmax(scores.view(m, -1, self.heads, HL // self.heads), dim=-1)
+        o = torch.baddbmm(self.out.bias.view(1, 1, d), p.view(m, -1, HL), values)
+        return o.view(n, L, d)
+
+    def _social_blocks(self, x: Tensor, samples: int, blocks: list[tuple[int, int, int]]) -> Tensor:
+        """Social attention on a sorted sample layout (``AgentLayout.repeat(agent_major=True)``):
+        per slice of scenes with the same agent count A, rows (scenes, A, S, L) attend across A
+        at each (sample, step), with no padding, mask or scatter."""
+        L, d = x.shape[1], self.d
+        H, hd = self.heads, self.head_dim
+        w, b = self.qkv.weight, self.qkv.bias
+        outs = []
+        for start, stop, count in blocks:
+            xs = x[start:stop]
+            if count == 1:  # lone agents: their value vector
+                outs.append(F.linear(xs, w[2 * d :], b[2 * d :]))
+                continue
+            scenes = (stop - start) // (count * samples)
+            qkv = self.qkv(xs).view(scenes, count, samples * L, 3, H, hd)
+            outs.append(_attend_across(qkv).reshape(stop - start, L, d))
+        return self.out(outs[0] if len(outs) == 1 else torch.cat(outs))
+
     def forward_social(self, x: Tensor, layout: AgentLayout) -> Tensor:
         """Attention across the agents of a scene at each step; x packed (N, L, d).
 
         Only scenes with two or more real agents are attended over (for a lone agent the
         softmax has one entry, so its output is exactly its value vector).
         """
+        if layout.sample_blocks is not None and not torch.is_grad_enabled():
+            return self._social_blocks(x, *layout.sample_blocks)
         N, L, d = x.shape
         H, hd, A = self.heads, self.head_dim, layout.A
         so = layout._social()
@@ -229,6 +311,40 @@ class MultiHeadAttention(nn.Module):
         if rows is not None:  # lone agents: their value vector
             o = F.linear(x, w[2 * d :], b[2 * d :]).index_copy(0, rows, o)
         return self.out(o)
+
+
+# -------------------------------------------------------------------- small attention
+# The networks' heads are tiny (head_dim 8, 12 steps, a few agents): scaled_dot_product_attention
+# then spends its time on per-(row, head) overhead. These inference-only forms give the same
+# function (up to float rounding) at 1.3-6x less time on CPU (bench: docs/BENCHMARKS.md).
+
+
+def _attend_bmm(qkv: Tensor, L: int) -> Tensor:
+    """qkv (n, L, 3, H, hd) -> (n*H, L, hd): self-attention over L as two batched matmuls."""
+    n, _, _, H, hd = qkv.shape
+    q, k, v = qkv.permute(2, 0, 3, 1, 4).reshape(3, n * H, L, hd).unbind(0)
+    scores = torch.baddbmm(q.new_empty(()), q, k.transpose(1, 2), beta=0.0, alpha=hd**-0.5)
+    return torch.bmm(torch.softmax(scores, dim=-1), v)
+
+
+def _attend_across(qkv: Tensor) -> Tensor:
+    """qkv (scenes, A, P, 3, H, hd) -> (scenes, A, P, H, hd): attention across the A agents at
+    each of the P positions. Few agents: broadcast products (no per-position matmul call), in
+    tiles of P that keep the (scenes, A, A, tile, H, hd) product near 4 MB; more: batched matmuls."""
+    m, A, P, _, H, hd = qkv.shape
+    if A > 6:
+        q, k, v = qkv.permute(3, 0, 2, 4, 1, 5).reshape(3, m * P * H, A, hd).unbind(0)
+        scores = torch.baddbmm(q.new_empty(()), q, k.transpose(1, 2), beta=0.0, alpha=hd**-0.5)
+        o = torch.bmm(torch.softmax(scores, dim=-1), v).view(m, P, H, A, hd)
+        return o.permute(0, 3, 1, 2, 4)
+    out = qkv.new_empty(m, A, P, H, hd)
+    tile = max(16, (1 << 20) // (m * A * A * H * hd))
+    for s in range(0, P, tile):
+        q, k, v = qkv[:, :, s : s + tile].unbind(3)  # (m, A, p, H, hd)
+        scores = (q.unsqueeze(2) * k.unsqueeze(1)).sum(-1).mul_(hd**-0.5)  # (m, A_q, A_k, p, H)
+        p = torch.softmax(scores, dim=2)
+        torch.sum(p.unsqueeze(-1) * v.unsqueeze(1), dim=2, out=out[:, :, s : s + tile])
+    return out
 
 
 # -------------------------------------------------------------------- helpers
@@ -255,7 +371,10 @@ class _Modulation(nn.Module):
         nn.init.zeros_(self.proj[1].bias)
 
     def forward(self, cond: Tensor, x: Tensor) -> list[tuple[Tensor, Tensor, Tensor]]:
-        m = _broadcast_cond(self.proj(cond), x).chunk(3 * self.sublayers, dim=-1)
+        if cond.dim() == 2 and cond.shape[0] == 1:  # one vector for every row (the sampler's step)
+            m = self.proj(cond)[0].chunk(3 * self.sublayers)  # 1-D: see _norm_modulate, _residual
+        else:
+            m = _broadcast_cond(self.proj(cond), x).chunk(3 * self.sublayers, dim=-1)
         return [(m[3 * i], 1 + m[3 * i + 1], 1 + m[3 * i + 2]) for i in range(self.sublayers)]
 
 
@@ -278,6 +397,22 @@ def _modulate(h: Tensor, mods, i: int) -> Tensor:
 def _modulated(h: Tensor, mods, i: int) -> Tensor:
     """Gate a sub-layer's output before the residual sum (identity without conditioning)."""
     return h if mods is None else h * mods[i][2]
+
+
+def _norm_modulate(norm: nn.LayerNorm, h: Tensor, mods, i: int) -> Tensor:
+    """``_modulate(norm(h))``; a shared (1-D) scale and shift become the LayerNorm's own affine,
+    one pass over ``h`` instead of three."""
+    if mods is not None and mods[i][0].dim() == 1 and not norm.elementwise_affine:
+        shift, scale, _ = mods[i]
+        return F.layer_norm(h, norm.normalized_shape, scale, shift, norm.eps)
+    return _modulate(norm(h), mods, i)
+
+
+def _residual(x: Tensor, h: Tensor, mods, i: int) -> Tensor:
+    """``x + _modulated(h)``; with a shared (1-D) gate as one fused multiply-add."""
+    if mods is not None and mods[i][2].dim() == 1:
+        return torch.addcmul(x, h, mods[i][2])
+    return x + _modulated(h, mods, i)
 
 
 def _mlp(d: int, mlp_dim: int, dropout: float) -> nn.Sequential:
@@ -335,12 +470,12 @@ class SocialTemporalBlock(nn.Module):
 
     def _forward_packed(self, x: Tensor, layout: AgentLayout, cond: Tensor | None) -> Tensor:
         mods = _modulations(self.modulation, cond, x)
-        x = x + _modulated(self.drop(self.temporal(_modulate(self.norm_t(x), mods, 0))), mods, 0)
+        x = _residual(x, self.drop(self.temporal(_norm_modulate(self.norm_t, x, mods, 0))), mods, 0)
         if self.social is not None:
-            h = self.social.forward_social(_modulate(self.norm_s(x), mods, 1), layout)
-            x = x + _modulated(self.drop(h), mods, 1)
-        h = self.mlp(_modulate(self.norm_m(x), mods, 2))
-        return x + _modulated(self.drop(h), mods, 2)
+            h = self.social.forward_social(_norm_modulate(self.norm_s, x, mods, 1), layout)
+            x = _residual(x, self.drop(h), mods, 1)
+        h = self.mlp(_norm_modulate(self.norm_m, x, mods, 2))
+        return _residual(x, self.drop(h), mods, 2)
 
 
 class CrossAttentionBlock(nn.Module):
@@ -377,13 +512,28 @@ class CrossAttentionBlock(nn.Module):
             _Modulation(cond_dim, d, 2 if mlp else 1) if cond_dim is not None else None
         )
 
+    def fold(self, memory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Per-entry tensors of a memory (m, Lm, d) for ``forward(..., folded=)``: compute once,
+        then run any number of calls whose rows share the memory (see ``fold_memory``)."""
+        return self.attn.fold_memory(self.norm_mem(memory))
+
     def forward(
         self,
         x: Tensor,
-        memory: Tensor,
+        memory: Tensor | None,
         cond: Tensor | None = None,
         memory_index: Tensor | None = None,
+        folded: tuple[Tensor, Tensor, Tensor] | None = None,
     ) -> Tensor:
+        """``folded`` (from :meth:`fold`, memory None): x (m*G, L, d), rows grouped G per entry."""
+        if folded is not None:
+            mods = _modulations(self.modulation, cond, x)
+            h = self.attn.forward_cross_folded(_norm_modulate(self.norm_q, x, mods, 0), folded)
+            x = _residual(x, self.drop(h), mods, 0)
+            if self.mlp is not None:
+                h = self.mlp(_norm_modulate(self.norm_m, x, mods, 1))
+                x = _residual(x, self.drop(h), mods, 1)
+            return x
         shape = x.shape
         xf = x.reshape(-1, shape[-2], shape[-1])
         mf = memory.reshape(-1, memory.shape[-2], memory.shape[-1])

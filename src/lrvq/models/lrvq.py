@@ -87,13 +87,15 @@ class LRVQ(nn.Module):
         B, A, S = layout.B, layout.A, num_samples
         h = vq.encode_context(past, layout)
         e_c = vq.codebook(h, layout, float(self.lambda_xi))
-        rep, src = layout.repeat(S)  # B*S scene copies; src: packed agent -> original agent
         h_p = layout.pack(h)
-        x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
         ts = self.diffusion.timesteps(steps or self.sample_steps).tolist()
+        # rows agent-major: an agent's S guesses are one block, so the context enters the
+        # cross-attention as per-agent folded matrices computed once for the whole chain
+        rep, source = layout.repeat(S, agent_major=True)
+        folded = self.denoiser.fold_context(h_p.index_select(0, source[::S]))
+        x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
         for t, t_prev in zip(ts[:-1], ts[1:]):
-            t_vec = torch.full((rep.N,), t, dtype=torch.long, device=past.device)
-            logits = self.denoiser.forward_packed(x, t_vec, h_p, rep, memory_index=src)
+            logits = self.denoiser.forward_samples(x, t, folded, rep)
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
         codes = rep.unpack(x).view(B, S, A, -1)
         futures = vq.decode_codes(codes, e_c, h, past, layout)  # (B, S, A, T, 2)

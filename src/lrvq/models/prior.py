@@ -14,6 +14,7 @@ per scene without re-encoding the past).
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from .blocks import AgentLayout, CrossAttentionBlock, SocialTemporalBlock, TemporalEncoding, as_layout, sinusoidal_encoding
@@ -69,6 +70,27 @@ class CodeDenoiser(nn.Module):
         for block, cross in zip(self.blocks, self.cross):
             x = block(x, layout, cond)
             x = cross(x, memory, cond, memory_index=memory_index)
+        return self.head(self.norm(x))
+
+    def fold_context(self, h_ctx: Tensor) -> list[tuple[Tensor, Tensor, Tensor]]:
+        """Per-agent context tensors of every cross-attention layer (m, Tp, d_ctx) -> folded
+        keys/values (see ``CrossAttentionBlock.fold``): the sampler computes them once per
+        agent for all its guesses and all reverse steps."""
+        memory = self.context(h_ctx)
+        return [cross.fold(memory) for cross in self.cross]
+
+    def forward_samples(
+        self, x_t: Tensor, t: int, folded: list[tuple[Tensor, Tensor, Tensor]], layout: AgentLayout
+    ) -> Tensor:
+        """Sampling form of ``forward_packed``: x_t (m*S, T) tokens of S guesses per agent, rows
+        agent-major (``AgentLayout.repeat(S, agent_major=True)``), all at the same step ``t``;
+        ``folded`` from :meth:`fold_context` -> logits (m*S, T, C). The step embedding and its
+        modulations are computed once, not per row."""
+        x = self.pos(self.token(x_t))
+        cond = self.step(torch.full((1,), int(t), dtype=torch.long, device=x_t.device))
+        for block, cross, fold in zip(self.blocks, self.cross, folded):
+            x = block(x, layout, cond)
+            x = cross(x, None, cond, folded=fold)
         return self.head(self.norm(x))
 
     def forward(self, x_t: Tensor, t: Tensor, h_ctx: Tensor, agent_mask: Tensor | AgentLayout) -> Tensor:
