@@ -1,58 +1,174 @@
-"""Inference time of a trained forecaster on SDD test scenes: N = 200 -> K = 20 (k-means) with
-100 and with fewer reverse steps, and N = K = 20; with the ADE20/FDE20 of each setting.
+"""Inference time of a trained forecaster on SDD test scenes, this checkout's sampler against a
+previous commit's (default e93f23b, the sampler before the speed-up), measured in ONE run.
 
-The original authors' code on this machine: about 1,240 s for 200 SDD test scenes holding 271
-agents (200 -> 20, 100 steps, k-means), i.e. 4.6 s per agent-trajectory, and about 0.55 s per
-agent-trajectory for 20 samples. Writes bench/results/inference.json.
+The two samplers run in separate worker processes (the previous commit's ``src/`` is taken with
+``git archive`` into a temporary folder), alternating old/new ``--repeats`` times so that a
+busy machine slows both alike; the report gives the median seconds per agent-trajectory of each
+and their ratio, with the ADE20/FDE20 of each on the same scenes (fixed seed). Settings:
+N = 200 -> K = 20 (k-means) at ``--steps`` reverse steps, N = K = 20 at ``--steps``, and
+200 -> 20 at 100 steps (on the first ``--scenes-100`` scenes: it is 10x dearer). Also the
+denoiser's FLOPs per agent-guess-step (matmuls, counted by ``torch.utils.flop_counter``) and
+the FLOP/s this achieves. The original authors' code on this machine: about 4.6 s per agent
+for 200 -> 20 at 100 steps, 0.55 s for 20 samples. Writes bench/results/inference.json.
 
-    python bench/inference.py --checkpoint sdd [--scenes 200] [--threads 2] [--steps 100 10]
+    python bench/inference.py --checkpoint sdd --threads 2 [--scenes 30] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
-import torch
+ROOT = Path(__file__).resolve().parents[1]
+ORIGINAL_S_PER_AGENT = {(200, 100): 1240 / 271, (20, 100): 0.55}
 
-import lrvq
 
-ORIGINAL_S_PER_AGENT = {"200->20 kmeans, 100 steps": 1240 / 271, "N=K=20, 100 steps": 0.55}
+def worker(spec: dict) -> list[dict]:
+    """Run every setting of ``spec`` once with whichever ``lrvq`` is on the path; time only the
+    evaluation (not the imports or the model and data loading)."""
+    import torch
+
+    torch.set_num_threads(spec["threads"])
+    try:  # the public API (after it landed) ...
+        import lrvq
+
+        model = lrvq.load(spec["checkpoint"]).model
+        test = lrvq.load_dataset("sdd", "test", data_dir=spec["data_dir"])
+    except AttributeError:  # ... or the previous commit's internals
+        from lrvq.data import load_dataset
+        from lrvq.training.prior_stage import load_forecaster
+        from lrvq.weights import resolve_checkpoint
+
+        model, _ = load_forecaster(resolve_checkpoint(spec["checkpoint"]))
+        test = load_dataset("sdd", "test", data_dir=spec["data_dir"])
+    from lrvq.evaluation.report import evaluate_predictor
+    from lrvq.models.lrvq import ForecastPredictor
+
+    rows = []
+    for run in spec["runs"]:
+        scenes = test.subset(list(range(min(run["scenes"], len(test)))))
+        predictor = ForecastPredictor(model, run["samples"], run["select"], run["steps"])
+        start = time.perf_counter()
+        r = evaluate_predictor(predictor, scenes, 20, dataset="sdd", batch_size=64, seed=0, progress=False)
+        sec = time.perf_counter() - start
+        rows.append({**run, "agents": scenes.num_agents, "seconds": sec,
+                     "ade20": r["horizons"]["4.8"]["ade"], "fde20": r["horizons"]["4.8"]["fde"]})
+    return rows
+
+
+def previous_sources(commit: str, into: Path) -> Path:
+    """``src/`` of ``commit`` (git archive: no worktree, nothing written to the repository)."""
+    tar = into / "src.tar"
+    with open(tar, "wb") as f:
+        subprocess.run(["git", "-C", str(ROOT), "archive", commit, "src"], stdout=f, check=True)
+    with tarfile.open(tar) as t:
+        t.extractall(into, filter="data")
+    return into / "src"
+
+
+def run_worker(src: Path, spec: dict) -> list[dict]:
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": str(spec["threads"])}
+    out = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], env=env,
+                         capture_output=True, text=True, cwd=ROOT)
+    if out.returncode:
+        raise RuntimeError(f"worker on {src} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def denoiser_flops(checkpoint: str, steps: int) -> dict:
+    """Matmul FLOPs of one reverse step per agent-guess (this checkout's sampler), counted by
+    torch's FlopCounterMode on a real SDD batch."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    import lrvq
+    from lrvq.models.blocks import AgentLayout
+
+    model = lrvq.load(checkpoint).model
+    batch = next(iter(lrvq.load_dataset("sdd", "test").subset(list(range(8))).batches(8)))
+    layout = AgentLayout(batch.agent_mask)
+    h = layout.pack(model.vqvae.encode_context(batch.past, layout))
+    S = 50
+    rep, source = layout.repeat(S, agent_major=True)
+    x = torch.full((rep.N, model.vqvae.future_len), model.diffusion.mask_index, dtype=torch.long)
+    with torch.no_grad():
+        folded = model.denoiser.fold_context(h.index_select(0, source[::S]))
+        with FlopCounterMode(display=False) as counter:
+            model.denoiser.forward_samples(x, steps, folded, rep)
+    return {"flops_per_agent_guess_step": counter.get_total_flops() / rep.N}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default="sdd")
-    p.add_argument("--scenes", type=int, default=200, help="first N test scenes (the original's batch)")
-    p.add_argument("--steps", type=int, nargs="+", default=[100, 10])
+    p.add_argument("--scenes", type=int, default=30, help="first N SDD test scenes")
+    p.add_argument("--scenes-100", type=int, default=10, help="first N scenes for the 100-step run")
+    p.add_argument("--steps", type=int, default=None, help="reverse steps (default: the model's)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3, help="old/new alternations (medians reported)")
+    p.add_argument("--baseline", default="e93f23b", help="commit whose sampler is compared")
     p.add_argument("--data-dir", default=None)
     p.add_argument("--output", default="bench/results/inference.json")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args()
-    torch.set_num_threads(args.threads)
-    forecaster = lrvq.load(args.checkpoint)
-    test = lrvq.load_dataset("sdd", "test", data_dir=args.data_dir)
-    scenes = test.subset(range(min(args.scenes, len(test))))
-    full_agents = test.num_agents
-    runs = [(200, "kmeans", s) for s in args.steps] + [(20, "none", args.steps[-1])]
-    if 100 in args.steps:
-        runs.append((20, "none", 100))
-    results = {"machine": f"{platform.machine()}, {args.threads} threads, torch {torch.__version__}",
-               "date": time.strftime("%Y-%m-%d"), "checkpoint": args.checkpoint,
-               "scenes": len(scenes), "agents": scenes.num_agents, "runs": []}
-    for n, select, steps in runs:
-        r = lrvq.evaluate(forecaster, scenes, k=20, samples=n, select=select, steps=steps, batch_size=64)
-        sec = r.extra["seconds"]
-        row = {"samples": n, "select": select, "steps": steps, "seconds": sec,
-               "s_per_scene": round(sec / len(scenes), 4), "s_per_agent": round(sec / scenes.num_agents, 4),
-               "whole_test_split_minutes": round(sec / scenes.num_agents * full_agents / 60, 2),
-               "ade20": round(r.horizons["4.8"]["ade"], 3), "fde20": round(r.horizons["4.8"]["fde"], 3)}
-        key = "200->20 kmeans, 100 steps" if n == 200 else "N=K=20, 100 steps"
-        row["speedup_vs_original"] = round(ORIGINAL_S_PER_AGENT[key] / row["s_per_agent"], 1)
-        row["compared_with"] = f"original {key}: {ORIGINAL_S_PER_AGENT[key]:.2f} s per agent"
+    if args.worker:
+        print(json.dumps(worker(json.loads(args.worker))))
+        return
+    sys.path.insert(0, str(ROOT / "src"))  # this checkout's lrvq, whatever is installed
+    steps = args.steps
+    if steps is None:
+        import lrvq
+
+        steps = lrvq.load(args.checkpoint).model.sample_steps
+    runs = [dict(samples=200, select="kmeans", steps=steps, scenes=args.scenes),
+            dict(samples=20, select="none", steps=steps, scenes=args.scenes),
+            dict(samples=200, select="kmeans", steps=100, scenes=args.scenes_100)]
+    spec = dict(checkpoint=args.checkpoint, threads=args.threads, data_dir=args.data_dir, runs=runs)
+    times: dict[str, list[list[float]]] = {"previous": [], "new": []}
+    last: dict[str, list[dict]] = {}
+    load = []
+    with tempfile.TemporaryDirectory() as tmp:
+        sides = {"previous": previous_sources(args.baseline, Path(tmp)), "new": ROOT / "src"}
+        for i in range(args.repeats):
+            order = ["previous", "new"] if i % 2 == 0 else ["new", "previous"]
+            for side in order:
+                load.append(os.getloadavg()[0])
+                rows = run_worker(sides[side], spec)
+                times[side].append([r["seconds"] for r in rows])
+                last[side] = rows
+                print(side, [round(r["seconds"] / r["agents"], 4) for r in rows], flush=True)
+    results = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads",
+        "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
+        "baseline_commit": args.baseline, "repeats": args.repeats,
+        "load_average_1min": {"min": min(load), "median": statistics.median(load), "max": max(load)},
+        "runs": [],
+    }
+    flops = denoiser_flops(args.checkpoint, steps)
+    results.update(flops)
+    for j, run in enumerate(runs):
+        old = statistics.median(t[j] for t in times["previous"])
+        new = statistics.median(t[j] for t in times["new"])
+        agents = last["new"][j]["agents"]
+        row = {**run, "agents": agents,
+               "previous_s_per_agent": round(old / agents, 4), "new_s_per_agent": round(new / agents, 4),
+               "speedup": round(old / new, 2),
+               "previous_ade20_fde20": [round(last["previous"][j][k], 3) for k in ("ade20", "fde20")],
+               "new_ade20_fde20": [round(last["new"][j][k], 3) for k in ("ade20", "fde20")],
+               "new_denoiser_gflop_per_s": round(
+                   flops["flops_per_agent_guess_step"] * run["samples"] * run["steps"] * agents / new / 1e9, 1)}
+        original = ORIGINAL_S_PER_AGENT.get((run["samples"], run["steps"]))
+        if original:
+            row["speedup_vs_original"] = round(original * agents / new, 1)
         results["runs"].append(row)
         print(row)
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)

@@ -131,3 +131,29 @@ def test_block_equals_per_scene_reference():
             real = mask[b].nonzero().squeeze(1)
             ref = block(x[b : b + 1, real], torch.ones(1, len(real), dtype=torch.bool))
             assert torch.allclose(y[b, real], ref[0], atol=1e-5)
+
+
+def test_agent_major_repeat_groups_samples_and_sorts_scenes_by_agent_count():
+    mask = torch.tensor([[1, 1, 1, 0], [1, 0, 0, 0], [1, 0, 1, 0]], dtype=torch.bool)
+    lay = AgentLayout(mask)
+    S = 2
+    rep, src = lay.repeat(S, agent_major=True)
+    x = torch.randn(3, 4, 5)
+    xr = x.unsqueeze(1).expand(3, S, 4, 5).reshape(6, 4, 5)
+    packed = rep.pack(xr)
+    assert torch.equal(packed, lay.pack(x)[src])  # source: the same agent in the original packing
+    assert torch.equal(rep.unpack(packed)[rep.agent_mask], xr[rep.agent_mask])
+    # the S copies of an agent are adjacent; scenes come by agent count 1, 2, 3
+    assert torch.equal(src[::S], src[1::S])
+    assert rep.sample_blocks == (S, [(0, 2, 1), (2, 6, 2), (6, 12, 3)])
+    # the generic (padded) social attention works on this order too
+    torch.manual_seed(0)
+    block = SocialTemporalBlock(16, 4, 32).eval()
+    y = torch.randn(3, 4, 6, 16)
+    yr = y.unsqueeze(1).expand(3, S, 4, 6, 16).reshape(6, 4, 6, 16)
+    row_major, _ = lay.repeat(S)
+    expected = row_major.unpack(block(row_major.pack(yr), row_major))
+    got = rep.unpack(block(rep.pack(yr), rep))  # grad enabled: padded path
+    with torch.no_grad():
+        sliced = rep.unpack(block(rep.pack(yr), rep))  # per agent-count slices
+    assert torch.allclose(got, expected, atol=1e-5) and torch.allclose(sliced, expected, atol=1e-5)

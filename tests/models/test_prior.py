@@ -2,6 +2,7 @@
 
 import torch
 
+from lrvq.models.blocks import AgentLayout
 from lrvq.models.prior import CodeDenoiser
 from tests.synthetic import tiny_config
 
@@ -100,3 +101,26 @@ def test_gradients_reach_token_embedding_and_context():
         assert (grad[unused] == 0).all()
     assert net.context[0].weight.grad.abs().sum() > 0
     assert net.head.weight.grad.abs().sum() > 0
+
+
+def test_sampling_form_equals_the_packed_form():
+    """forward_samples (agent-major rows, folded context, one step vector, unpadded social
+    attention) computes the same logits as forward_packed on the same guesses, for scenes of
+    1, 2 and 8 agents (both social-attention paths) and gaps in the mask."""
+    net = _net().eval()
+    _perturb_modulations(net)
+    g = torch.Generator().manual_seed(3)
+    mask = torch.zeros(4, 8, dtype=torch.bool)
+    mask[0, [0, 2]] = True
+    mask[1, 0] = True
+    mask[2] = True
+    mask[3, [1, 3]] = True
+    layout = AgentLayout(mask)
+    h = torch.randn(layout.N, TP, D_CTX, generator=g)
+    S = 3
+    rep, source = layout.repeat(S, agent_major=True)
+    x_t = torch.randint(0, C + 1, (rep.N, T), generator=g)
+    reference = net.forward_packed(x_t, torch.full((rep.N,), 7), h, rep, memory_index=source)
+    with torch.no_grad():
+        fast = net.forward_samples(x_t, 7, net.fold_context(h.index_select(0, source[::S])), rep)
+    assert torch.allclose(fast, reference, atol=1e-5), (fast - reference).abs().max()
