@@ -59,3 +59,27 @@ def test_format_table_and_atomic_json(tmp_path):
     write_json(scv, path)  # overwrite in place
     assert read_json(path)["method"] == "cv-sampled"
     assert [p.name for p in path.parent.iterdir()] == ["r.json"]  # no temp file left
+
+
+def test_progress_bar_counts_agents_not_batches(monkeypatch):
+    """Batches of very different sizes: the bar advances by each batch's agents (12 in all),
+    so its rate is agents/s and its ETA is weighted by agents, not by batches."""
+    import lrvq.evaluation.report as report
+
+    bars = []
+
+    class Recorder(report.tqdm):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.steps = []
+            bars.append(self)
+
+        def update(self, n=1):
+            self.steps.append(n)
+            return super().update(n)
+
+    monkeypatch.setattr(report, "tqdm", Recorder)
+    evaluate_predictor(ConstantVelocity(), _set(), 1, dataset="toy", batch_size=2, progress=True)
+    (bar,) = bars
+    assert (bar.total, bar.unit) == (12, "agent")
+    assert bar.steps == [5, 3, 4]  # scenes of (2, 3), (1, 2), (4) agents

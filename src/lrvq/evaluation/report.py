@@ -57,13 +57,16 @@ def evaluate_predictor(
     generator = torch.Generator(device=device).manual_seed(seed)
     acc = MetricAccumulator(sceneset.info)
     start = time.perf_counter()
-    total = -(-len(sceneset) // batch_size)
-    batches = sceneset.batches(batch_size)
-    for batch in tqdm(batches, total=total, desc=f"evaluate {method or predictor.name}",
-                      disable=not progress, leave=False):
+    # the bar counts agents, not batches: a batch costs about its agents x samples, and batches
+    # differ many times over in agents (1 to 20+ per scene), so agents/s and the ETA stay honest
+    bar = tqdm(total=sceneset.num_agents, desc=f"evaluate {method or predictor.name}", unit="agent",
+               disable=not progress, leave=False, smoothing=0.1)
+    for batch in sceneset.batches(batch_size):
         batch = batch.to(device)
         pred = predictor.predict(batch, k, generator=generator)
         acc.update(pred, batch)
+        bar.update(int(batch.agent_mask.sum()))
+    bar.close()
     info = sceneset.info
     return {
         "dataset": dataset or info.name,
