@@ -24,8 +24,11 @@ replaces it by a uniformly drawn real code with total prob. ``beta_t`` (``beta_t
 code, the original code included), masks it with prob. ``gamma_t``; ``[MASK]`` stays
 ``[MASK]``. Any span of steps ``s -> t`` has the same form, with keep prob.
 ``alpha_bar_t / alpha_bar_s``, survival of non-mask ``(1 - gamma_bar_t) / (1 - gamma_bar_s)``,
-so every posterior here, the multi-step one used for fast sampling included, is exact
-(the original's step skipping reuses the one-step likelihood, an approximation).
+so the posterior ``q(x_s | x_t, x_0)`` of any span is exact, the multi-step one included
+(the original's step skipping reuses the one-step likelihood instead). A chain that skips
+steps is still an approximation of the full ``Psi``-step chain: each skipped span plugs one
+``x_0`` prediction into ``q(x_s | x_t, x_0)`` where the full chain would re-predict ``x_0``
+at every step in between.
 
 Sampling loop (the caller owns the network)::
 
@@ -287,7 +290,9 @@ class MaskAndReplaceDiffusion:
     def reverse_distribution(
         self, log_x0_pred: torch.Tensor, x_t: torch.Tensor, t: TimeArg, t_prev: TimeArg
     ) -> torch.Tensor:
-        """``log p(x_{t_prev} | x_t)`` for any ``t_prev < t`` (exact multi-step posterior)."""
+        """``log p(x_{t_prev} | x_t)`` for any ``t_prev < t``: the predicted ``x0`` through the
+        exact span posterior ``q(x_{t_prev} | x_t, x0)`` (an approximation of running every step
+        in between, which would re-predict ``x0`` each time)."""
         return self.posterior(log_x0_pred, x_t, t, t_prev)
 
     def reverse_step(

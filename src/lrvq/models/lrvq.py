@@ -76,8 +76,9 @@ class LRVQ(nn.Module):
     ) -> Tensor:
         """S futures per agent: past (B, A, Tp, 2) -> (B, A, S, T, 2) absolute positions.
 
-        ``steps`` reverse steps (<= Psi; fewer skip steps with the exact multi-step posterior);
-        None: the config's ``prior.sample_steps``.
+        ``steps`` reverse steps (<= Psi; fewer skip steps: each skipped span uses the exact
+        posterior q(x_s | x_t, x0) of one x0 prediction, an approximation of the Psi-step
+        chain); None: the config's ``prior.sample_steps``.
         """
         vq = self.vqvae
         if steps is not None and not 1 <= int(steps) <= self.diffusion.steps:
