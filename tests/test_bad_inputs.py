@@ -364,3 +364,37 @@ class _Fixed:
 
     def parse_known_args(self, argv):
         return self.args, []
+
+
+# ----------------------------------------------------------------- 17. forecasts belong to scenes
+
+
+def test_csv_row_order_does_not_change_forecasts(w, tmp_path):
+    common = ["--samples", "8", "--k", "3", "--seed", "5", "--no-progress", "--all-windows"]
+    rows = pd.read_csv(w.csv)
+    shuffled = tmp_path / "shuffled.csv"
+    rows.sample(frac=1.0, random_state=0).to_csv(shuffled, index=False)
+    a = pd.read_csv(_run_predict(w, w.csv, tmp_path / "a.csv", common))
+    b = pd.read_csv(_run_predict(w, shuffled, tmp_path / "b.csv", common))
+    key = ["scene", "agent_id", "obs_end_frame", "sample", "step"]
+    a, b = a.sort_values(key).reset_index(drop=True), b.sort_values(key).reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_batch_size_and_neighbours_do_not_change_a_scenes_forecasts(w):
+    """One generator per scene (lrvq.rng): batch size 1 or 7, or only some of the scenes, give a
+    scene the same forecasts; only the seed changes them."""
+    import lrvq
+    from lrvq.data import load_dataset
+
+    forecaster = lrvq.load(str(w.prior / "best.safetensors"))
+    scenes = load_dataset(f"csv:{w.csv}", "test")
+    one = forecaster.predict(scenes, k=3, samples=8, seed=2, batch_size=1).positions
+    many = forecaster.predict(scenes, k=3, samples=8, seed=2, batch_size=7).positions
+    some = forecaster.predict(scenes.subset(np.arange(3, 9)), k=3, samples=8, seed=2).positions
+    real = ~np.isnan(one)
+    # the same draws; the floats may differ in the last bits (batched products round differently)
+    np.testing.assert_allclose(one[real], many[real], atol=1e-4, rtol=0)
+    np.testing.assert_allclose(one[3:9][real[3:9]], some[real[3:9]], atol=1e-4, rtol=0)
+    other_seed = forecaster.predict(scenes, k=3, samples=8, seed=3, batch_size=7).positions
+    assert np.abs(one[real] - other_seed[real]).max() > 0.1

@@ -75,7 +75,7 @@ def test_evaluate_forecaster(runs, capsys):
         assert all(np.isfinite(v) and v >= 0 for v in h.values())
     prior = r["extra"]["prior"]
     assert 0.0 <= prior["acc"] <= 1.0 and 0.0 <= prior["acc_masked"] <= 1.0
-    assert r["extra"]["params"] == {"samples": 6, "select": "kmeans", "steps": 2}
+    assert r["extra"]["params"] == {"samples": 6, "select": "kmeans", "steps": 2, "rng": "per-scene (lrvq.rng)"}
     assert "prior code accuracy" in capsys.readouterr().out
 
 

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from lrvq.rng import SceneRNG
 from lrvq.checkpoints import info_from_dict, load_forecaster
 from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
@@ -130,21 +131,26 @@ class Forecaster:
         finite, so NaN padding works); or one scene (A, Tp, 2). Positions are absolute, in the
         model's unit (``self.unit``), Tp = ``self.past_len``. ``select="none"`` draws N = K
         samples (``samples`` is then unused). ``steps``: reverse diffusion steps (default: the
-        checkpoint's). Scenes are sampled ``batch_size`` at a time from one generator seeded
-        with ``seed``, as :func:`evaluate` does, so the same call gives the same forecasts.
+        checkpoint's). Each scene draws from its own generator, seeded from ``seed`` and the
+        scene's key (its ``scene_ids`` entry for a SceneSet/SceneBatch, as :func:`evaluate`
+        does; its position for arrays), so a scene's forecasts do not depend on ``batch_size``
+        or on the other scenes given.
         """
         coherent = is_scene_coherent(select)
         if k < 1 or samples < 1:
             raise ValueError(f"k and samples must be positive, got k={k}, samples={samples}")
         past, agent_mask = self._pasts(scenes, mask)
         device = self.device
-        generator = torch.Generator(device=device).manual_seed(seed)
         B, A = agent_mask.shape
+        batch = scenes.scenes if isinstance(scenes, SceneSet) else scenes
+        keys = batch.scene_ids.tolist() if isinstance(batch, SceneBatch) else list(range(B))
+        generator = SceneRNG.from_keys(seed, keys, device)
         out = torch.full((B, A, k, self.future_len, 2), float("nan"))
         for start in range(0, B, batch_size):
             sl = slice(start, start + batch_size)
             m = agent_mask[sl].to(device)
-            pred = self.model.forecast(past[sl].to(device), m, k, samples, select, steps, generator).cpu()
+            gen = generator.subset(range(start, min(start + batch_size, B)))
+            pred = self.model.forecast(past[sl].to(device), m, k, samples, select, steps, gen).cpu()
             out[sl] = torch.where(m.cpu()[..., None, None, None], pred, out[sl])
         return Forecast(out.numpy(), agent_mask.numpy(), coherent, self.unit, self.info.step_seconds, select)
 

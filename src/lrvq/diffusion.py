@@ -49,6 +49,8 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
+from lrvq.rng import uniform
+
 LOG_ZERO = math.log(1e-30)  # finite "log 0": keeps logaddexp and its gradients NaN-free
 
 TimeArg = int | torch.Tensor
@@ -68,9 +70,10 @@ def log_onehot_to_index(log_x: torch.Tensor) -> torch.Tensor:
 def gumbel_sample(log_probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """Draw one class per position from ``log_probs`` (``S + (K,)``) with the Gumbel-max trick.
 
-    Unnormalised log-probabilities are fine. ``generator`` must live on ``log_probs.device``.
+    Unnormalised log-probabilities are fine. ``generator`` must live on ``log_probs.device``;
+    a per-scene :class:`lrvq.rng.RowRNG` splits the first axis between scenes.
     """
-    u = torch.rand(log_probs.shape, generator=generator, device=log_probs.device, dtype=torch.float32)
+    u = uniform(log_probs.shape, generator, log_probs.device).float()
     neg_log_u = (-torch.log(u.clamp(1e-20, 1.0))).clamp_min(1e-20)
     gumbel = -torch.log(neg_log_u)
     return (log_probs.float() + gumbel).argmax(dim=-1)

@@ -88,7 +88,10 @@ def atomic_write(path: str | Path, write: Callable[[str], None], inputs: Iterabl
         real.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"output {path}: cannot create folder {real.parent} ({e.strerror})") from None
-    fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+    except OSError as e:  # e.g. a read-only file system, which os.access does not see for root
+        raise OutputError(f"output {path}: cannot write in {real.parent} ({e.strerror})") from None
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)

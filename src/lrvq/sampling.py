@@ -12,6 +12,8 @@ from typing import Literal
 
 import torch
 
+from lrvq.rng import uniform
+
 
 def _sq_dist(x: torch.Tensor, c: torch.Tensor, x_sq: torch.Tensor | None = None) -> torch.Tensor:
     """Squared distances ``(P, N, K)`` via ``|x|^2 - 2 x.c + |c|^2`` (one batched matmul)."""
@@ -36,8 +38,10 @@ def kmeans_plusplus(
 ) -> torch.Tensor:
     """Seeded k-means++ initial centres ``(P, k, F)`` for ``x`` of shape ``(P, N, F)``.
 
-    D^2 sampling with ``torch.multinomial``; ``local_trials > 1`` is the greedy variant of
-    scikit-learn (draw that many candidates, keep the one that lowers the potential most;
+    D^2 sampling by inverting the cumulative distribution with uniforms from ``generator``
+    (a ``torch.Generator``, or a per-scene :class:`lrvq.rng.RowRNG` so that each problem's
+    draws do not depend on the others in the batch); ``local_trials > 1`` is the greedy variant
+    of scikit-learn (draw that many candidates, keep the one that lowers the potential most;
     ``None`` uses sklearn's default ``2 + int(log k)``).
     """
     P, N, Fdim = x.shape
@@ -45,7 +49,7 @@ def kmeans_plusplus(
     L = 2 + int(math.log(k)) if local_trials is None else max(1, int(local_trials))
     x_sq = (x * x).sum(-1)  # (P, N)
     batch = torch.arange(P, device=device)
-    first = torch.randint(0, N, (P,), generator=generator, device=device)
+    first = (uniform((P,), generator, device) * N).long().clamp_max(N - 1)
     centres = torch.empty(P, k, Fdim, dtype=x.dtype, device=device)
     centres[:, 0] = x[batch, first]
     d2 = _sq_dist(x, centres[:, :1], x_sq.unsqueeze(-1)).squeeze(-1)  # (P, N)
@@ -54,7 +58,7 @@ def kmeans_plusplus(
         degenerate = probs.sum(-1, keepdim=True) <= 0  # all points already on a centre
         if bool(degenerate.any()):
             probs = torch.where(degenerate, torch.ones_like(probs), probs)
-        cand = torch.multinomial(probs, L, replacement=True, generator=generator)  # (P, L)
+        cand = _draw(probs, L, generator)  # (P, L)
         cand_x = x[batch.unsqueeze(1), cand]  # (P, L, F)
         d_cand = _sq_dist(x, cand_x, x_sq.unsqueeze(-1))  # (P, N, L)
         new_d2 = torch.minimum(d2.unsqueeze(-1), d_cand)  # (P, N, L)
@@ -62,6 +66,15 @@ def kmeans_plusplus(
         centres[:, j] = cand_x[batch, best]
         d2 = new_d2[batch, :, best]
     return centres
+
+
+def _draw(probs: torch.Tensor, n: int, generator) -> torch.Tensor:
+    """``n`` indices per row drawn with replacement in proportion to ``probs`` (P, N)."""
+    cdf = probs.cumsum(-1)
+    total = cdf[:, -1:]
+    target = uniform((probs.shape[0], n), generator, probs.device).to(cdf.dtype) * total
+    target = torch.minimum(target, torch.nextafter(total, torch.zeros_like(total)))  # never past the end
+    return torch.searchsorted(cdf, target, right=True).clamp_max(probs.shape[1] - 1)
 
 
 def kmeans(
@@ -118,7 +131,7 @@ def inertia(x: torch.Tensor, centroids: torch.Tensor, labels: torch.Tensor) -> t
 def uniform_indices(p: int, n: int, k: int, generator: torch.Generator | None = None,
                     device: torch.device | str | None = None) -> torch.Tensor:
     """``(p, k)`` distinct random indices in ``[0, n)`` per row (argsort of random keys)."""
-    keys = torch.rand(p, n, generator=generator, device=device)
+    keys = uniform((p, n), generator, device)
     return keys.argsort(dim=-1)[:, :k]
 
 

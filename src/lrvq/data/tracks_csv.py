@@ -17,7 +17,7 @@ import pandas as pd
 from .ethucy import cut_windows
 from .paths import DataError
 
-VERSION = 2  # 2: windows re-centred in float64 (``origin``)
+VERSION = 3  # 2: windows re-centred in float64 (``origin``); 3: sorted scene/agent order
 MAX_FRAME = 2**53  # frames are parsed as float64: larger integers are not exact
 FLOAT64_TOLERANCE = 1e-3  # coordinates whose float64 spacing exceeds this (in the unit) are refused
 REQUIRED = ("frame", "agent_id", "x", "y")
@@ -125,8 +125,10 @@ def parse_tracks_csv(path: Path, frame_step: int | None = None) -> dict:
             + f" (first at line {lines[same[0]]})"
         )
 
-    scene_code = pd.factorize(scene)[0]
-    agent_code = pd.MultiIndex.from_arrays([scene, agent_id]).factorize()[0]
+    # codes in sorted order, not file order: windows, and agents within a window, come out the
+    # same whatever the row order of the file (so do seeded forecasts)
+    scene_code = pd.factorize(scene, sort=True)[0]
+    agent_code = pd.MultiIndex.from_arrays([scene, agent_id]).factorize(sort=True)[0]
     order = np.lexsort((frame, agent_code))  # agent codes already separate scenes
     rows = {
         "scene_code": scene_code[order], "agent_code": agent_code[order], "frame": frame[order],

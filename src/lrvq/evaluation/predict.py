@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 
 from lrvq.data import load_tracks_csv
 from lrvq.files import atomic_write, check_output
+from lrvq.rng import SceneRNG
 
 
 def skipped_agents(meta, chosen: np.ndarray, past_len: int, all_windows: bool) -> pd.DataFrame:
@@ -83,11 +84,15 @@ def forecast_csv(
     windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
     scenes, meta = windows.scenes, windows.meta
     chosen = np.arange(len(scenes)) if all_windows else latest_windows(meta.scene, meta.start_frame)
-    gen = torch.Generator().manual_seed(seed)
+    # one generator per window, keyed by its scene label and first frame: forecasts do not
+    # depend on the row order of the file or on batch_size
+    keys = [f"{sc}|{f}" for sc, f in zip(meta.scene[chosen], meta.start_frame[chosen])]
+    rngs = SceneRNG.from_keys(seed, keys)
     T = vq.future_len
     parts = []
     for start in tqdm(range(0, len(chosen), batch_size), desc="forecast", disable=not progress):
         idx = chosen[start : start + batch_size]
+        gen = rngs.subset(range(start, start + len(idx)))
         batch = scenes.scenes.select(torch.from_numpy(idx))
         pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
         b, a = batch.agent_mask.nonzero(as_tuple=True)

@@ -17,6 +17,7 @@ from lrvq.diffusion import MaskAndReplaceDiffusion
 from lrvq.models.blocks import AgentLayout
 from lrvq.models.prior import CodeDenoiser
 from lrvq.models.vqvae import VQVAE
+from lrvq.rng import SceneRNG
 
 
 class LRVQ(nn.Module):
@@ -93,6 +94,8 @@ class LRVQ(nn.Module):
         # rows agent-major: an agent's S guesses are one block, so the context enters the
         # cross-attention as per-agent folded matrices computed once for the whole chain
         rep, source = layout.repeat(S, agent_major=True)
+        if isinstance(generator, SceneRNG):  # each scene's rows draw from that scene's generator
+            generator = scene_rows(generator, rep, S)
         folded = self.denoiser.fold_context(h_p.index_select(0, source[::S]))
         x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
         for t, t_prev in zip(ts[:-1], ts[1:]):
@@ -111,12 +114,14 @@ class LRVQ(nn.Module):
         num_samples: int = 200,
         select: str = "kmeans",
         steps: int | None = None,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | SceneRNG | None = None,
     ) -> Tensor:
         """K predictions per agent (B, A, K, T, 2): N guesses reduced by ``select``.
 
         ``kmeans``: the K centroids of the N guesses (the paper's protocol, N=200 -> K=20);
-        ``uniform``: K of the N at random; ``none``: N = K raw samples.
+        ``uniform``: K of the N at random; ``none``: N = K raw samples. ``generator``: a
+        :class:`lrvq.rng.SceneRNG` (one generator per scene: a scene's forecasts do not depend
+        on the batch it is in) or a plain ``torch.Generator`` (consumed in batch order).
         """
         from lrvq.sampling import select as reduce_samples
 
@@ -130,12 +135,24 @@ class LRVQ(nn.Module):
             if not len(slots):  # no real agent in these scenes: nothing to forecast
                 continue
             a = int(slots.max()) + 1
-            guesses = self.sample(past[idx, :a], agent_mask[idx, :a], n, steps=steps, generator=generator)
-            out[idx, :a] = reduce_samples(guesses, k, select, generator=generator)
+            gen = generator.subset(idx.tolist()) if isinstance(generator, SceneRNG) else generator
+            guesses = self.sample(past[idx, :a], agent_mask[idx, :a], n, steps=steps, generator=gen)
+            pick = gen.rows_of(agent_mask[idx, :a]) if isinstance(gen, SceneRNG) else gen
+            out[idx, :a] = reduce_samples(guesses, k, select, generator=pick)
         if not bool(torch.isfinite(out).all()):
             raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
                              "or extreme coordinates, or the weights are damaged); nothing was written")
         return out
+
+
+def scene_rows(generator: SceneRNG, rep: AgentLayout, samples: int):
+    """The per-scene uniforms for the packed rows of ``rep`` (``samples`` copies of each scene):
+    whatever the row layout, each scene's rows must be one contiguous block."""
+    scene_of_row = torch.div(rep.scene, samples, rounding_mode="floor").cpu()
+    scenes, rows = torch.unique_consecutive(scene_of_row, return_counts=True)
+    if len(torch.unique(scenes)) != len(scenes):
+        raise RuntimeError("sampler rows are not grouped by scene; per-scene generators need one block per scene")
+    return generator.subset(scenes.tolist()).rows(rows.tolist())
 
 
 def scene_chunks(agent_mask: Tensor, samples: int, budget: int) -> list[Tensor]:
@@ -163,8 +180,13 @@ class ForecastPredictor:
         self.name = f"lrvq {num_samples}->K {select}" if select != "none" else "lrvq N=K"
 
     def predict(self, batch, k: int, generator: torch.Generator | None = None) -> Tensor:
+        """Forecasts of ``batch`` with one generator per scene, seeded from the run's seed (the
+        seed ``generator`` was created with) and the scene's id in its split: the same scene
+        gets the same forecasts whatever the batch size, ``--limit`` or scene order."""
+        if isinstance(generator, torch.Generator):
+            generator = SceneRNG.from_keys(generator.initial_seed(), batch.scene_ids.tolist(), generator.device)
         return self.model.forecast(batch.past, batch.agent_mask, k, self.num_samples, self.select, self.steps, generator)
 
     def params(self) -> dict:
         return {"samples": self.num_samples, "select": self.select,
-                "steps": self.steps or self.model.sample_steps}
+                "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
