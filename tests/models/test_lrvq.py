@@ -122,7 +122,7 @@ def test_forecast_predictor_adapter():
     p = ForecastPredictor(model, num_samples=4, select="kmeans", steps=2)
     out = p.predict(batch, 2, generator=torch.Generator().manual_seed(0))
     assert out.shape == (*batch.agent_mask.shape, 2, T, 2)
-    assert p.params() == {"samples": 4, "select": "kmeans", "steps": 2}
+    assert p.params() == {"samples": 4, "select": "kmeans", "steps": 2, "rng": "per-scene (lrvq.rng)"}
     assert ForecastPredictor(model, select="none").params()["steps"] == model.diffusion.steps
 
 
@@ -136,3 +136,19 @@ def test_forecast_with_gaps_in_the_agent_mask(budget):
     out = model.forecast(batch.past, mask, k=2, num_samples=3, select="uniform", steps=2,
                          generator=torch.Generator().manual_seed(0))
     assert (out[mask].abs().sum((-1, -2, -3)) > 0).all()
+
+
+def test_forecast_with_scene_generators_does_not_depend_on_chunking():
+    """Per-scene generators: chunks of one scene or of all scenes give the same draws."""
+    from lrvq.rng import SceneRNG
+
+    model = _model().eval()
+    batch = _batch()
+    outs = []
+    for budget in (1, 1 << 20):
+        model.chunk_agent_samples = budget
+        rng = SceneRNG.from_keys(4, range(batch.num_scenes))
+        outs.append(model.forecast(batch.past, batch.agent_mask, k=2, num_samples=5, select="kmeans", steps=2,
+                                   generator=rng))
+    m = batch.agent_mask
+    torch.testing.assert_close(outs[0][m], outs[1][m], atol=1e-4, rtol=0)
