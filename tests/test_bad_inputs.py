@@ -398,3 +398,18 @@ def test_batch_size_and_neighbours_do_not_change_a_scenes_forecasts(w):
     np.testing.assert_allclose(one[3:9][real[3:9]], some[real[3:9]], atol=1e-4, rtol=0)
     other_seed = forecaster.predict(scenes, k=3, samples=8, seed=3, batch_size=7).positions
     assert np.abs(one[real] - other_seed[real]).max() > 0.1
+
+
+def test_python_api_keeps_the_precision_of_large_coordinates(w):
+    """Forecaster.predict on arrays re-centres in float64 too (issue 9, item 4)."""
+    import lrvq
+    from lrvq.data import load_tracks_csv
+
+    forecaster = lrvq.load(str(w.prior / "best.safetensors"))
+    tracks = load_tracks_csv(w.csv)
+    rel = tracks.scenes.scenes.past.double().numpy()
+    origin = tracks.meta.origin[:, None, None, :]
+    near = forecaster.predict(rel + origin, mask=tracks.scenes.scenes.agent_mask.numpy(), k=2, samples=4, seed=1)
+    far = forecaster.predict(rel + origin + 5e6, mask=tracks.scenes.scenes.agent_mask.numpy(), k=2, samples=4, seed=1)
+    real = near.mask
+    assert np.abs(far.positions[real] - 5e6 - near.positions[real]).max() < 1e-3

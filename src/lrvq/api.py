@@ -145,17 +145,26 @@ class Forecaster:
         batch = scenes.scenes if isinstance(scenes, SceneSet) else scenes
         keys = batch.scene_ids.tolist() if isinstance(batch, SceneBatch) else list(range(B))
         generator = SceneRNG.from_keys(seed, keys, device)
-        out = torch.full((B, A, k, self.future_len, 2), float("nan"))
+        # arrays arrive in float64: re-centre each scene on its first agent's last position
+        # before the float32 cast (UTM-like 5e6 m would otherwise be quantised to 0.5 m)
+        origin = torch.zeros(B, 2, dtype=torch.float64)
+        if past.dtype == torch.float64:
+            first = agent_mask.int().argmax(1)
+            origin = torch.where(agent_mask.any(1)[:, None], past[torch.arange(B), first, -1], 0.0)
+            past = torch.where(agent_mask[..., None, None], past - origin[:, None, None], 0.0)
+        past = past.float()
+        out = torch.full((B, A, k, self.future_len, 2), float("nan"), dtype=torch.float64)
         for start in range(0, B, batch_size):
             sl = slice(start, start + batch_size)
             m = agent_mask[sl].to(device)
             gen = generator.subset(range(start, min(start + batch_size, B)))
             pred = self.model.forecast(past[sl].to(device), m, k, samples, select, steps, gen).cpu()
-            out[sl] = torch.where(m.cpu()[..., None, None, None], pred, out[sl])
+            out[sl] = torch.where(m.cpu()[..., None, None, None], pred.double() + origin[sl, None, None, None], out[sl])
         return Forecast(out.numpy(), agent_mask.numpy(), coherent, self.unit, self.info.step_seconds, select)
 
     def _pasts(self, scenes, mask) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(past (B, A, Tp, 2) float32, mask (B, A) bool)`` from any accepted input, checked."""
+        """``(past (B, A, Tp, 2), mask (B, A) bool)`` from any accepted input, checked: float64
+        for arrays (re-centred by ``predict`` before the float32 cast), float32 for scenes."""
         if isinstance(scenes, SceneSet):
             scenes = scenes.scenes
         if isinstance(scenes, SceneBatch):
@@ -184,7 +193,7 @@ class Forecaster:
             raise ValueError("no scenes given")
         arrays = []
         for i, p in enumerate(pasts):
-            p = np.asarray(p, dtype=np.float32)
+            p = np.asarray(p, dtype=np.float64)
             if p.ndim != 3 or p.shape[2] != 2:
                 raise ValueError(f"scene {i}: past must be (A, Tp, 2), got shape {p.shape}")
             arrays.append(p)
@@ -192,13 +201,13 @@ class Forecaster:
         A, Tp = max(int(counts.max()), 1), arrays[0].shape[1]
         if any(p.shape[1] != Tp for p in arrays):
             raise ValueError(f"scenes have different past lengths: {sorted({p.shape[1] for p in arrays})}")
-        past = np.zeros((len(arrays), A, Tp, 2), np.float32)
+        past = np.zeros((len(arrays), A, Tp, 2), np.float64)
         for i, p in enumerate(arrays):  # one copy per scene, not per agent
             past[i, : len(p)] = p
         return torch.from_numpy(past), torch.from_numpy(np.arange(A)[None, :] < counts[:, None])
 
     def _padded_array(self, scenes, mask) -> tuple[torch.Tensor, torch.Tensor]:
-        past = np.asarray(scenes, dtype=np.float32)
+        past = np.asarray(scenes, dtype=np.float64)
         if past.ndim == 3:  # one scene
             past = past[None]
             mask = None if mask is None else np.asarray(mask)[None]
