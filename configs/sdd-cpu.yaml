@@ -1,0 +1,31 @@
+# SDD with the stage-1 recipe chosen by the recipe study on the validation split
+# (docs/RECIPE_STUDY.md): the model of sdd-fast.yaml (the authors' size: d=64, 1 layer, C=16,
+# D_r=8, rank 8), trained with batches of 32 scenes (8x the optimiser steps per epoch), linear
+# warm-up + cosine lr, an EMA of the weights for validation and the best checkpoint, k-means
+# codebook initialisation and dead-codeword re-seeding. Stage 2 as in sdd-fast.yaml.
+data:
+  dataset: sdd
+model:
+  codebook: low_rank
+  rank: 8
+  scale: 50.0
+  codebook_init: kmeans
+  reseed_dead: true
+train:
+  epochs: 160
+  batch_size: 32
+  lr: 0.001
+  schedule: cosine
+  warmup: 0.02
+  ema: 0.999
+  rotation_deg: 180.0
+  val_every: 5
+  threads: 1
+  out_dir: runs/sdd-cpu
+prior:
+  layers: 1
+  epochs: 100
+  batch_size: 256
+  lr: 0.001
+  val_every: 5
+  sample_steps: 10
