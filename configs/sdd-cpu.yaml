@@ -2,7 +2,9 @@
 # (docs/RECIPE_STUDY.md): the model of sdd-fast.yaml (the authors' size: d=64, 1 layer, C=16,
 # D_r=8, rank 8), trained with batches of 32 scenes (8x the optimiser steps per epoch), linear
 # warm-up + cosine lr, an EMA of the weights for validation and the best checkpoint, k-means
-# codebook initialisation and dead-codeword re-seeding. Stage 2 as in sdd-fast.yaml.
+# codebook initialisation and dead-codeword re-seeding, and the authors' schedules (lambda_xi held
+# at 0 for the first 30% of training, then ramped; L2 reconstruction loss; VQ-loss weight ramped
+# over the first 5%). Stage 2 as in sdd-fast.yaml.
 data:
   dataset: sdd
 model:
@@ -11,6 +13,9 @@ model:
   scale: 50.0
   codebook_init: kmeans
   reseed_dead: true
+  lambda_hold: 0.3
+  recon_loss: l2
+  vq_warmup: 0.05
 train:
   epochs: 160
   batch_size: 32
