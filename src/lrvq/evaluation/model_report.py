@@ -66,10 +66,11 @@ def diagnostics(model: LRVQ, scenes: SceneSet, seconds: float, num_agents: int) 
     with torch.no_grad():
         recon = {k: v for k, v in reconstruction_metrics(model.vqvae, scenes, float(model.lambda_xi)).items()
                  if k != "num_agents"}
-        prior = prior_metrics(model, scenes)
+        prior = prior_metrics(model, scenes, chain=True)
     summary = (
         f"reconstruction ADE/FDE {recon['recon_ade']:.3f}/{recon['recon_fde']:.3f} {scenes.info.unit}; "
-        f"prior code accuracy {prior['acc']:.3f} (from all-[MASK]: {prior['acc_masked']:.3f}); "
+        f"prior code accuracy {prior['acc']:.3f} (from all-[MASK]: {prior['acc_masked']:.3f}; "
+        f"a full sampled chain, the authors' way: {prior['acc_chain']:.3f}); "
         f"{seconds:.1f} s for {num_agents} agents"
     )
     return {"reconstruction": recon, "prior": prior, "summary": summary}

@@ -4,7 +4,10 @@ Code accuracy comes in two forms: ``acc`` (argmax of the predicted x0 equals the
 code, averaged over uniformly drawn diffusion steps) and ``acc_masked`` (the same from fully
 masked tokens, i.e. from the context alone: the prior's single best guess of each code; this is
 the accuracy of Table 2 as we read it). ``loss`` is the diffusion loss at those steps, the
-stage-2 model-selection score.
+stage-2 model-selection score. ``acc_chain`` (with ``chain=True``) is the accuracy the authors'
+code reports: how often one fully sampled reverse chain (all Psi steps, categorical draws)
+reproduces the posterior code; it is lower than ``acc_masked``, which takes the argmax of a
+single prediction.
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ from lrvq.models.lrvq import LRVQ
 
 
 @torch.no_grad()
-def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: int = 0) -> dict[str, float]:
-    """Validation loss and code accuracies, with seeded steps and noise (comparable over time)."""
+def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: int = 0,
+                  chain: bool = False) -> dict[str, float]:
+    """Validation loss and code accuracies, with seeded steps and noise (comparable over time);
+    ``chain=True`` adds ``acc_chain`` (a full reverse chain per agent: costlier)."""
     was = model.training
     model.eval()
     device = next(model.parameters()).device
@@ -36,4 +41,28 @@ def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: in
         weight_sum += n
     model.train(was)
     w = max(weight_sum, 1.0)
-    return {"loss": loss_sum / w, "acc": acc_sum / w, "acc_masked": masked_sum / w}
+    out = {"loss": loss_sum / w, "acc": acc_sum / w, "acc_masked": masked_sum / w}
+    if chain:
+        out["acc_chain"] = chain_accuracy(model, scenes, batch_size=batch_size, seed=seed)
+    return out
+
+
+@torch.no_grad()
+def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batch_size: int = 256,
+                   seed: int = 0) -> float:
+    """Fraction of the codes of real agents (every future step) that one sampled reverse chain
+    of ``steps`` steps (None: all Psi, the authors' protocol) reproduces exactly."""
+    was = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    gen = torch.Generator(device=device).manual_seed(seed)
+    hits = total = 0
+    for batch in scenes.batches(batch_size):
+        batch = batch.to(device)
+        target = model.encode(batch.past, batch.future, batch.agent_mask)["codes"]  # (B, A, T)
+        drawn = model.sample_codes(batch.past, batch.agent_mask, 1, steps or model.diffusion.steps, gen)[0][:, 0]
+        real = batch.agent_mask
+        hits += int((drawn == target)[real].sum())
+        total += int(real.sum()) * target.shape[-1]
+    model.train(was)
+    return hits / max(total, 1)

@@ -81,6 +81,21 @@ class LRVQ(nn.Module):
         posterior q(x_s | x_t, x0) of one x0 prediction, an approximation of the Psi-step
         chain); None: the config's ``prior.sample_steps``.
         """
+        codes, e_c, h, layout = self.sample_codes(past, agent_mask, num_samples, steps, generator)
+        futures = self.vqvae.decode_codes(codes, e_c, h, past, layout)  # (B, S, A, T, 2)
+        return futures.permute(0, 2, 1, 3, 4)
+
+    @torch.no_grad()
+    def sample_codes(
+        self,
+        past: Tensor,
+        agent_mask: Tensor,
+        num_samples: int,
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor, AgentLayout]:
+        """The reverse chain alone: S code sequences per agent, (B, S, A, T) long, with the
+        scene's conditioned codebooks e_c, context h and layout (what decoding needs)."""
         vq = self.vqvae
         if steps is not None and not 1 <= int(steps) <= self.diffusion.steps:
             raise ValueError(f"steps (reverse diffusion steps, --steps) must be in [1, {self.diffusion.steps}] "
@@ -102,8 +117,7 @@ class LRVQ(nn.Module):
             logits = self.denoiser.forward_samples(x, t, folded, rep)
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
         codes = rep.unpack(x).view(B, S, A, -1)
-        futures = vq.decode_codes(codes, e_c, h, past, layout)  # (B, S, A, T, 2)
-        return futures.permute(0, 2, 1, 3, 4)
+        return codes, e_c, h, layout
 
     @torch.no_grad()
     def forecast(
