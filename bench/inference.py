@@ -6,7 +6,9 @@ The two samplers run in separate worker processes (the previous commit's ``src/`
 busy machine slows both alike; the report gives the median seconds per agent-trajectory of each
 and their ratio, with the ADE20/FDE20 of each on the same scenes (fixed seed). Settings:
 N = 200 -> K = 20 (k-means) at ``--steps`` reverse steps, N = K = 20 at ``--steps``, and
-200 -> 20 at 100 steps (on the first ``--scenes-100`` scenes: it is 10x dearer). Also the
+200 -> 20 at 100 steps (on the first ``--scenes-100`` scenes: it is 10x dearer); the previous
+sampler runs the first two at its own default (``--baseline-steps``, 10), the new one at
+``--steps`` (default: the model's, chosen on validation by bench/steps_sweep.py). Also the
 denoiser's FLOPs per agent-guess-step (matmuls, counted by ``torch.utils.flop_counter``) and
 the FLOP/s this achieves. The original authors' code on this machine: about 4.6 s per agent
 for 200 -> 20 at 100 steps, 0.55 s for 20 samples. Writes bench/results/inference.json.
@@ -112,10 +114,13 @@ def main() -> None:
     p.add_argument("--checkpoint", default="sdd")
     p.add_argument("--scenes", type=int, default=30, help="first N SDD test scenes")
     p.add_argument("--scenes-100", type=int, default=10, help="first N scenes for the 100-step run")
-    p.add_argument("--steps", type=int, default=None, help="reverse steps (default: the model's)")
+    p.add_argument("--steps", type=int, nargs="+", default=None,
+                   help="reverse steps of the new sampler, one row each (default: the model's)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=3, help="old/new alternations (medians reported)")
     p.add_argument("--baseline", default="e93f23b", help="commit whose sampler is compared")
+    p.add_argument("--baseline-steps", type=int, default=10,
+                   help="reverse steps of the previous sampler's rows (its shipped default: 10)")
     p.add_argument("--data-dir", default=None)
     p.add_argument("--output", default="bench/results/inference.json")
     p.add_argument("--worker", help=argparse.SUPPRESS)
@@ -125,14 +130,20 @@ def main() -> None:
         return
     sys.path.insert(0, str(ROOT / "src"))  # this checkout's lrvq, whatever is installed
     steps = args.steps
-    if steps is None:
+    if not steps:
         import lrvq
 
-        steps = lrvq.load(args.checkpoint).model.sample_steps
-    runs = [dict(samples=200, select="kmeans", steps=steps, scenes=args.scenes),
-            dict(samples=20, select="none", steps=steps, scenes=args.scenes),
-            dict(samples=200, select="kmeans", steps=100, scenes=args.scenes_100)]
-    spec = dict(checkpoint=args.checkpoint, threads=args.threads, data_dir=args.data_dir, runs=runs)
+        steps = [lrvq.load(args.checkpoint).model.sample_steps]
+    runs = [dict(samples=200, select="kmeans", steps=s, scenes=args.scenes) for s in steps]
+    runs += [dict(samples=20, select="none", steps=steps[0], scenes=args.scenes),
+             dict(samples=200, select="kmeans", steps=100, scenes=args.scenes_100)]
+
+    def previous(run: dict) -> dict:  # the previous sampler at ITS default steps (100 stays 100)
+        return {**run, "steps": run["steps"] if run["steps"] == 100 else args.baseline_steps}
+
+    old_runs = list({json.dumps(previous(r), sort_keys=True): previous(r) for r in runs}.values())
+    base = dict(checkpoint=args.checkpoint, threads=args.threads, data_dir=args.data_dir)
+    specs = {"previous": {**base, "runs": old_runs}, "new": {**base, "runs": runs}}
     times: dict[str, list[list[float]]] = {"previous": [], "new": []}
     last: dict[str, list[dict]] = {}
     load = []
@@ -142,10 +153,10 @@ def main() -> None:
             order = ["previous", "new"] if i % 2 == 0 else ["new", "previous"]
             for side in order:
                 load.append(os.getloadavg()[0])
-                rows = run_worker(sides[side], spec)
+                rows = run_worker(sides[side], specs[side])
                 times[side].append([r["seconds"] for r in rows])
                 last[side] = rows
-                print(side, [round(r["seconds"] / r["agents"], 4) for r in rows], flush=True)
+                print(side, [(r["steps"], round(r["seconds"] / r["agents"], 4)) for r in rows], flush=True)
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads",
         "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
@@ -153,16 +164,17 @@ def main() -> None:
         "load_average_1min": {"min": min(load), "median": statistics.median(load), "max": max(load)},
         "runs": [],
     }
-    flops = denoiser_flops(args.checkpoint, steps)
+    flops = denoiser_flops(args.checkpoint, steps[0])
     results.update(flops)
     for j, run in enumerate(runs):
-        old = statistics.median(t[j] for t in times["previous"])
+        o = old_runs.index(previous(run))
+        old = statistics.median(t[o] for t in times["previous"])
         new = statistics.median(t[j] for t in times["new"])
         agents = last["new"][j]["agents"]
-        row = {**run, "agents": agents,
+        row = {**run, "previous_steps": previous(run)["steps"], "agents": agents,
                "previous_s_per_agent": round(old / agents, 4), "new_s_per_agent": round(new / agents, 4),
                "speedup": round(old / new, 2),
-               "previous_ade20_fde20": [round(last["previous"][j][k], 3) for k in ("ade20", "fde20")],
+               "previous_ade20_fde20": [round(last["previous"][o][k], 3) for k in ("ade20", "fde20")],
                "new_ade20_fde20": [round(last["new"][j][k], 3) for k in ("ade20", "fde20")],
                "new_denoiser_gflop_per_s": round(
                    flops["flops_per_agent_guess_step"] * run["samples"] * run["steps"] * agents / new / 1e9, 1)}

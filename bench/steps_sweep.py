@@ -2,8 +2,9 @@
 N -> K = 20 (k-means) for every (steps, N) pair, on a fixed seeded subset of the validation
 split (carved from train, ``lrvq.data.splits``) of each dataset, with the shipped models.
 
-Test data plays no part: the shipped default steps are the cheapest setting within 1% of the
-best validation ADE20 (see docs/BENCHMARKS.md). Resumable: rows already in the output are
+Test data plays no part: the shipped default steps (``src/lrvq/weights/sample_steps.json``,
+read by ``lrvq.load``) are, at N = 200, the fewest steps within 1% of the best validation
+ADE20 (see docs/BENCHMARKS.md). Resumable: rows already in the output are
 kept and skipped. Writes bench/results/steps_sweep.json and docs/img/steps_sweep.png.
 
     python bench/steps_sweep.py [--datasets sdd nfl] [--scenes 60] [--threads 1]
@@ -38,11 +39,25 @@ def val_subset(dataset: str, scenes: int, seed: int, data_dir: str | None):
     return val.subset(pick.tolist())
 
 
-def choose(rows: list[dict], tolerance: float = 0.01) -> dict:
-    """The cheapest row whose ADE20 is within ``tolerance`` (relative) of the best ADE20."""
+def choose(rows: list[dict], samples: int = 200, tolerance: float = 0.01) -> dict:
+    """At ``samples`` guesses (the protocol's N), the fewest reverse steps whose validation ADE20
+    is within ``tolerance`` (relative) of the best ADE20 over all steps tried."""
+    rows = [r for r in rows if r["samples"] == samples]
     best = min(r["ade20"] for r in rows)
-    ok = [r for r in rows if r["ade20"] <= best * (1 + tolerance)]
-    return min(ok, key=lambda r: r["s_per_agent"])
+    return min((r for r in rows if r["ade20"] <= best * (1 + tolerance)), key=lambda r: r["steps"])
+
+
+def write_defaults(results: dict, path: Path) -> None:
+    """The chosen steps per shipped model, read by ``lrvq.load`` (lrvq.weights)."""
+    table = json.loads(path.read_text()) if path.is_file() else {}
+    table["source"] = ("bench/steps_sweep.py: at N = 200, the fewest reverse steps within 1% of the best "
+                       "ADE20 on a seeded subset of the validation split")
+    models = table.setdefault("models", {})
+    for name, entry in results["datasets"].items():
+        if "chosen" in entry:
+            models[name] = {"steps": entry["chosen"]["steps"], "val_ade20": entry["chosen"]["ade20"],
+                            "val_scenes": entry["scenes"], "val_agents": entry["agents"]}
+    write_json_atomic(path, table)
 
 
 def plot(results: dict, path: Path) -> None:
@@ -91,7 +106,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     out = Path(args.output)
     results = json.loads(out.read_text()) if out.is_file() else {"datasets": {}}
-    results.update(threads=args.threads, torch=torch.__version__, scenes_requested=args.scenes, seed=args.seed)
+    results.update(threads=args.threads, torch=torch.__version__, seed=args.seed)
     for name in args.datasets:
         forecaster = lrvq.load(name)
         scenes = val_subset(name, args.scenes, args.seed, args.data_dir)
@@ -117,6 +132,7 @@ def main() -> None:
         entry["chosen"] = choose(entry["rows"])
         write_json_atomic(out, results)
         print(name, "chosen on validation:", entry["chosen"], flush=True)
+    write_defaults(results, ROOT / "src" / "lrvq" / "weights" / "sample_steps.json")
     plot(results, ROOT / args.plot)
     print(f"written {out} and {args.plot}")
 

@@ -28,7 +28,7 @@ from lrvq.evaluation.baselines import BASELINES, get_baseline
 from lrvq.evaluation.report import evaluate_predictor, format_flat, format_table, read_json, write_json
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
 from lrvq.sampling import is_scene_coherent
-from lrvq.weights import resolve_checkpoint
+from lrvq.weights import resolve_checkpoint, validated_sample_steps
 
 __all__ = ["Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset"]
 
@@ -236,7 +236,11 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 def load(name_or_path: str | Path, device: str | torch.device = "cpu") -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``."""
-    model, meta = load_forecaster(resolve_checkpoint(str(name_or_path)), str(device))
+    path = resolve_checkpoint(str(name_or_path))
+    model, meta = load_forecaster(path, str(device))
+    steps = validated_sample_steps(path)
+    if steps is not None:  # a shipped model: its default steps come from validation
+        model.sample_steps = min(steps, model.diffusion.steps)
     return Forecaster(model, meta, str(name_or_path))
 
 

@@ -33,7 +33,7 @@ class LRVQ(nn.Module):
         self.adaptive_aux = bool(getattr(prior_cfg, "adaptive_aux", False))
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
-        self.chunk_agent_samples = 4096  # sampling works on groups of scenes of about this size
+        self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
 
     def train(self, mode: bool = True):
         super().train(mode)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 WEIGHTS_DIR = Path(__file__).resolve().parent
@@ -9,6 +10,18 @@ WEIGHTS_DIR = Path(__file__).resolve().parent
 
 def shipped() -> list[str]:
     return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
+
+
+def validated_sample_steps(checkpoint: str | Path) -> int | None:
+    """Reverse steps chosen for a shipped model on its VALIDATION split (bench/steps_sweep.py,
+    recorded in ``sample_steps.json`` next to the weights); None for any other checkpoint,
+    which keeps its config's ``prior.sample_steps``."""
+    path = Path(checkpoint).resolve()
+    table = WEIGHTS_DIR / "sample_steps.json"
+    if path.parent != WEIGHTS_DIR or not table.is_file():
+        return None
+    entry = json.loads(table.read_text()).get("models", {}).get(path.stem)
+    return int(entry["steps"]) if entry else None
 
 
 def resolve_checkpoint(name_or_path: str) -> Path:
