@@ -30,3 +30,26 @@ def test_shipped_model_forecasts_a_random_walk_scene(name):
     first = pred[mask][:, :, 0]
     last = past[mask][:, None, -1]
     assert ((first - last).norm(dim=-1) < 2 * info["scale"]).all()
+
+
+def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
+    """lrvq.load gives a shipped model the reverse steps chosen on validation
+    (weights/sample_steps.json); the same weights under another path keep their config's."""
+    import json
+    import shutil
+
+    import lrvq
+    from lrvq.weights import WEIGHTS_DIR, validated_sample_steps
+
+    table = WEIGHTS_DIR / "sample_steps.json"
+    if not table.is_file():
+        pytest.skip("no validation table shipped")
+    for name, entry in json.loads(table.read_text())["models"].items():
+        assert validated_sample_steps(resolve_checkpoint(name)) == entry["steps"]
+        assert lrvq.load(name).model.sample_steps == entry["steps"]
+    name = next(iter(json.loads(table.read_text())["models"]))
+    copy = tmp_path / f"{name}.safetensors"
+    shutil.copy(resolve_checkpoint(name), copy)
+    assert validated_sample_steps(copy) is None
+    own, _ = load_forecaster(copy)
+    assert lrvq.load(str(copy)).model.sample_steps == own.sample_steps
