@@ -156,7 +156,8 @@ def main() -> None:
                 rows = run_worker(sides[side], specs[side])
                 times[side].append([r["seconds"] for r in rows])
                 last[side] = rows
-                print(side, [(r["steps"], round(r["seconds"] / r["agents"], 4)) for r in rows], flush=True)
+                print(side, [(r["samples"], r["steps"], round(r["seconds"] / r["agents"], 4), round(r["ade20"], 3))
+                             for r in rows], flush=True)
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads",
         "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
