@@ -40,12 +40,19 @@ BASELINES = ("cv", "cv-sampled")
 
 
 def selects() -> tuple[str, ...]:
-    """The selections to score: k-means and uniform, and the scene-level ones where they exist."""
+    """k-means and uniform, plus the scene-level selections where the package has them."""
     try:
-        from lrvq.sampling import SELECT_METHODS  # type: ignore[attr-defined]
+        from lrvq.sampling import parse_selects  # type: ignore[attr-defined]
     except ImportError:
         return SELECTS
-    return tuple(dict.fromkeys([*SELECTS, *(s for s in SELECT_METHODS if s != "none")]))
+    wanted = [*SELECTS, "kmeans-scene", "medoid-scene"]
+    known = []
+    for s in wanted:
+        try:
+            known += parse_selects(s)
+        except ValueError:
+            pass
+    return tuple(dict.fromkeys(known))
 
 
 def is_complete(path: Path, agents: int, limit: int | None) -> bool:
