@@ -88,7 +88,11 @@ def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
     return row
 
 
-def mean_std(xs: list[float]) -> str:
+def mean_std(xs: list[float | None]) -> str:
+    """``mean ± std`` over seeds; ``-`` when a value is null (a joint metric of samples that are
+    not scene-coherent, e.g. per-agent k-means)."""
+    if any(x is None for x in xs):
+        return "-"
     if len(xs) == 1:
         return f"{xs[0]:.3f}"
     return f"{statistics.mean(xs):.3f} ± {statistics.stdev(xs):.3f}"
@@ -129,6 +133,8 @@ def table(args, rows: list[dict]) -> str:
             u_fde = [r["uniform"]["horizons"][h]["fde"] for r in uni]
             lines.append(f"| low_rank, uniform {first['k']} of {first['extra']['params']['samples']} | {mean_std(u_ade)} | {mean_std(u_fde)} | "
                          f"{mean_std([r['uniform']['horizons'][h]['joint_ade'] for r in uni])} | |")
+    if args.table == 1 and any(r["results"]["horizons"][h]["joint_ade"] is None for r in rows):
+        lines += ["", "Joint ADE `-`: per-agent k-means samples are not scene-coherent, so there is no joint number."]
     argv = [a for a in sys.argv[1:] if a != "--collect-only"]
     lines += ["", "Command: `python bench/ablation.py " + " ".join(argv) + "`"]
     return "\n".join(lines) + "\n"

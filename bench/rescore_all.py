@@ -1,8 +1,8 @@
 """Rescore every results file that README and docs/RESULTS.md use, on the WHOLE test splits.
 
 Datasets: SDD, NFL, nba-cle and the five ETH/UCY scenes, each with its shipped model: N = 200
--> K = 20 by every selection (k-means, uniform, ... : scored from ONE draw where the package
-can, ``lrvq.evaluate_selections``; else one draw per selection) and N = K = 20, plus the two
+-> K = 20 by every selection (per-agent k-means, scene k-means, scene medoids, uniform: scored
+from ONE draw, ``lrvq.evaluate_selections``) and N = K = 20, plus the two
 baselines (constant velocity, sampled constant velocity). Files go to
 ``docs/results/<key>_lrvq_<select>.json``, ``<key>_lrvq_n20.json`` and
 ``baseline_<spec>_<method>.json`` (the names bench/write_results.py reads).
@@ -35,33 +35,27 @@ DATASETS = {  # results key -> dataset spec (the shipped model of the same name)
     "sdd": "sdd", "nfl": "nfl", "nba-cle": "nba-cle",
     **{f"ethucy-{s}": f"ethucy:{s}" for s in ("eth", "hotel", "univ", "zara1", "zara2")},
 }
-SELECTS = ("kmeans", "uniform")  # plus every scene-level selection the package offers, see selects()
 BASELINES = ("cv", "cv-sampled")
 
 
 def selects() -> tuple[str, ...]:
-    """k-means and uniform, plus the scene-level selections where the package has them."""
-    try:
-        from lrvq.sampling import parse_selects  # type: ignore[attr-defined]
-    except ImportError:
-        return SELECTS
-    wanted = [*SELECTS, "kmeans-scene", "medoid-scene"]
-    known = []
-    for s in wanted:
-        try:
-            known += parse_selects(s)
-        except ValueError:
-            pass
-    return tuple(dict.fromkeys(known))
+    """Every N = 200 -> 20 selection: per-agent k-means and the scene-level ones."""
+    from lrvq.sampling import SCENE_COHERENT
+
+    return tuple(s for s in SCENE_COHERENT if s != "none")
 
 
-def is_complete(path: Path, agents: int, limit: int | None) -> bool:
-    """A readable results file on exactly these scenes (the whole split unless ``limit``)."""
+def is_complete(path: Path, agents: int, limit: int | None, lrvq_file: bool = False) -> bool:
+    """A readable results file on exactly these scenes (the whole split unless ``limit``); an
+    lrvq file must also record whether its samples are scene-coherent (older ones paired
+    unrelated per-agent samples in their joint columns, and their uniform draw was per agent)."""
     try:
         r = json.loads(path.read_text())
     except (OSError, ValueError):
         return False
-    return r.get("num_agents") == agents and r.get("extra", {}).get("limit") == limit
+    extra = r.get("extra", {})
+    return (r.get("num_agents") == agents and extra.get("limit") == limit
+            and (not lrvq_file or "coherent" in extra))
 
 
 def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed: int, limit: int | None) -> None:
@@ -71,11 +65,7 @@ def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed
     common = dict(k=20, steps=steps, seed=seed, diagnostics=True, dataset=key, extra={"limit": limit})
     many = [s for s in names if s != "n20"]
     if many:
-        if hasattr(lrvq, "evaluate_selections"):
-            runs = dict(zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many, **common)))
-        else:
-            runs = {s: lrvq.evaluate(model, scenes, samples=200, select=s, **common) for s in many}
-        for s, r in runs.items():
+        for s, r in zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many, **common)):
             r.to_json(names[s])
     if "n20" in names:
         lrvq.evaluate(model, scenes, samples=20, select="none", **common).to_json(names["n20"])
@@ -106,7 +96,7 @@ def main() -> None:
         tag = spec.replace(":", "-")
         lrvq_files = {s: out / f"{key}_lrvq_{s}.json" for s in (*selects(), "n20")}
         base_files = {m: out / f"baseline_{tag}_{m}.json" for m in BASELINES}
-        todo = {s: f for s, f in lrvq_files.items() if args.force or not is_complete(f, agents, args.limit)}
+        todo = {s: f for s, f in lrvq_files.items() if args.force or not is_complete(f, agents, args.limit, True)}
         t0 = time.perf_counter()
         if todo:
             score_lrvq(key, scenes, todo, args.steps, args.seed, args.limit)

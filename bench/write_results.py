@@ -56,8 +56,30 @@ def summarise_runs() -> None:
             (RES / f"{name}_training.json").write_text(json.dumps(out, indent=2) + "\n")
 
 
-def cells(h: dict, keys=("ade", "fde")) -> str:
+def coherent(r: dict) -> bool:
+    """Whether a results file's joint numbers are real scene-level numbers. Files written before
+    coherence was recorded (no ``extra.coherent``) are trusted only for N = K raw samples and
+    the baselines: their k-means and uniform rows were reduced agent by agent."""
+    extra = r.get("extra", {})
+    if "coherent" in extra:
+        return bool(extra["coherent"])
+    select = extra.get("params", {}).get("select")
+    return select == "none" or r["method"] in ("cv", "cv-sampled")
+
+
+def cells(h: dict, keys=("ade", "fde"), r: dict | None = None) -> str:
+    """``ADE/FDE``; ``-`` for a null value or for joint keys of a not scene-coherent file ``r``."""
+    if keys[0].startswith("joint_") and r is not None and not coherent(r):
+        return "-"
+    if h.get(keys[0]) is None or h.get(keys[1]) is None:
+        return "-"
     return f"{h[keys[0]]:.2f}/{h[keys[1]]:.2f}"
+
+
+JOINT = ("joint_ade", "joint_fde")
+NOT_COHERENT = ("`-` in a joint column: the K samples are not scene-coherent (per-agent k-means centroids, "
+                "or a per-agent uniform draw in files scored before it was made per scene), so no sample index "
+                "is one scene future and no joint number exists.")
 
 
 def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
@@ -67,7 +89,7 @@ def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
     for label, r in rows:
         hs = r["horizons"]
         lines.append(f"| {label} | " + " | ".join(cells(hs[h]) for h in horizons)
-                     + f" | {cells(hs[horizons[-1]], ('joint_ade', 'joint_fde'))} |")
+                     + f" | {cells(hs[horizons[-1]], JOINT, r)} |")
     for label, values in published:
         lines.append(f"| *published:* {label} | " + " | ".join(
             f"*{values[h][0]:.2f}/{values[h][1]:.2f}*" if h in values else "-" for h in horizons) + " | - |")
@@ -79,7 +101,10 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     baselines come from the same scenes (``subset_*`` files, ``--limit``)."""
     rows = []
     base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
-    for label, name in (("lrvq, 200 -> 20 k-means", f"{key}_lrvq_kmeans"), ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
+    for label, name in (("lrvq, 200 -> 20 k-means (per agent)", f"{key}_lrvq_kmeans"),
+                        ("lrvq, 200 -> 20 scene k-means", f"{key}_lrvq_kmeans-scene"),
+                        ("lrvq, 200 -> 20 scene medoids", f"{key}_lrvq_medoid-scene"),
+                        ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
                         ("lrvq, N = K = 20", f"{key}_lrvq_n20"),
                         ("constant velocity (1 sample)", f"{base}_cv"),
                         ("sampled constant velocity (K=20)", f"{base}_cv-sampled")):
@@ -94,6 +119,8 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
              f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
              f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}.", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
+    if any(not coherent(r) for _, r in rows):
+        lines += ["", NOT_COHERENT]
     rec, prior = main["extra"]["reconstruction"], main["extra"]["prior"]
     lines += ["", f"Stage 1 reconstruction on test: ADE {rec['recon_ade']:.3f} / FDE {rec['recon_fde']:.3f} {main['unit']}, "
               f"codebook perplexity {rec['perplexity']:.2f}, codewords used {rec['usage']:.0%}. Prior code accuracy: "
@@ -109,11 +136,17 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     steps = main["extra"]["params"]["steps"]
     shipped = Path("src/lrvq/weights") / f"{key}.safetensors"
     ckpt = key if shipped.exists() else main["extra"]["checkpoint"]
-    lines.append(f"Commands: training `lrvq fit --config {t['config'] if t else '...'}`; scoring "
-                 f"`lrvq evaluate --checkpoint {ckpt} --steps {steps}{limit}`"
-                 + (" (add `--select uniform` for the uniform row" if load(f"{key}_lrvq_uniform") else "")
-                 + (", `--samples 20 --select none` for N = K" if load(f"{key}_lrvq_n20") else "")
-                 + (")" if load(f"{key}_lrvq_uniform") else "")
+    scene = load(f"{key}_lrvq_kmeans-scene")
+    if scene is not None:  # rescored: every selection from one draw, and N = K
+        scoring = (f"`python bench/rescore_all.py --datasets {key} --steps {steps}` (one draw of 200 reduced by "
+                   f"`--select {','.join(scene['extra']['modes_in_draw'])}`, then `--samples 20 --select none`; "
+                   f"{scene['extra']['seconds'] / 60:.0f} min for the draw)")
+    else:
+        scoring = (f"`lrvq evaluate --checkpoint {ckpt} --steps {steps}{limit}`"
+                   + (" (add `--select uniform` for the uniform row" if load(f"{key}_lrvq_uniform") else "")
+                   + (", `--samples 20 --select none` for N = K" if load(f"{key}_lrvq_n20") else "")
+                   + (")" if load(f"{key}_lrvq_uniform") else ""))
+    lines.append(f"Commands: training `lrvq fit --config {t['config'] if t else '...'}`; scoring {scoring}"
                  + f"; baselines `lrvq evaluate --dataset {spec_name} --method cv|cv-sampled --k 20{limit}`.")
     return lines + [""] + figures(key)
 
@@ -141,13 +174,15 @@ def ethucy_section() -> list[str]:
         limit = main["extra"].get("limit") if full is None or full["num_scenes"] != main["num_scenes"] else None
         base = f"subset_ethucy-{s}" if limit else f"baseline_ethucy-{s}"
         cv, sc = load(f"{base}_cv"), load(f"{base}_cv-sampled")
-        uni, n20 = load(f"ethucy-{s}_lrvq_uniform"), load(f"ethucy-{s}_lrvq_n20")
+        scene, uni, n20 = (load(f"ethucy-{s}_lrvq_{m}") for m in ("kmeans-scene", "uniform", "n20"))
         h = "4.8"
+
+        def both(r):  # per-agent and joint cells of one results file
+            return f"{cells(r['horizons'][h])} | {cells(r['horizons'][h], JOINT, r)}" if r else "- | -"
+
         rows.append(f"| {s} | {main['num_agents']} agents, {main['num_scenes']} scenes{' (first ' + str(limit) + ')' if limit else ' (all)'} | "
-                    f"{cells(main['horizons'][h])} | {cells(main['horizons'][h], ('joint_ade', 'joint_fde'))} | "
-                    f"{cells(uni['horizons'][h]) if uni else '-'} | {cells(n20['horizons'][h]) if n20 else '-'} | "
-                    f"{cells(cv['horizons'][h]) if cv else '-'} | "
-                    f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], ('joint_ade', 'joint_fde')) if sc else '-'} | "
+                    f"{cells(main['horizons'][h])} | {both(scene)} | {both(uni)} | {both(n20)} | "
+                    f"{cells(cv['horizons'][h]) if cv else '-'} | {both(sc)} | "
                     f"*{MART_ETHUCY[s][0]:.2f}/{MART_ETHUCY[s][1]:.2f}* |")
     if not rows:
         return []
@@ -156,9 +191,12 @@ def ethucy_section() -> list[str]:
              "least 2 pedestrians). Test scenes are time windows in file order; on the larger test splits "
              "only the first scenes are scored (column 2), and the baselines are computed on the same "
              "scenes. minADE/minFDE at 4.8 s, K = 20, 10 reverse steps.", "",
-             "| held-out scene | scored | lrvq 200 -> 20 k-means | lrvq joint | lrvq 20 uniform of 200 | lrvq N = K = 20 "
-             "| CV (1 sample) | sampled CV (K=20) | sampled CV joint | *published: MART (full test)* |",
-             "|---" * 10 + "|", *rows, ""]
+             "| held-out scene | scored | lrvq 200 -> 20 k-means (per agent) | lrvq scene k-means | joint "
+             "| lrvq 20 uniform of 200 | joint | lrvq N = K = 20 | joint "
+             "| CV (1 sample) | sampled CV (K=20) | joint | *published: MART (full test)* |",
+             "|---" * 13 + "|", *rows, "",
+             "Joint columns belong to the column on their left. " + NOT_COHERENT + " Scenes without a scene "
+             "k-means entry were scored before it existed.", ""]
     budgets = []
     for s in ETHUCY:
         t = load(f"ethucy-{s}_training")
@@ -172,7 +210,9 @@ def ethucy_section() -> list[str]:
               "src/lrvq/weights/ethucy-<scene>.safetensors` (float16 weights; the numbers above are from the shipped "
               "file); scoring `lrvq evaluate --checkpoint ethucy-<scene> --steps 10 --limit L` with L = 70, 301, 25, 250, "
               "220 for eth, hotel, univ, zara1, zara2 (`--select uniform` for the uniform column, `--samples 20 --select "
-              "none` for N = K); baselines `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20 --limit L`.", ""]
+              "none` for N = K); baselines `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20 --limit L`. "
+              "Rows with a scene k-means column were rescored on the whole split, every selection from one draw: "
+              "`python bench/rescore_all.py --datasets ethucy-<scene> --steps 10`.", ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines
@@ -206,7 +246,7 @@ def main() -> None:
         sc = load(f.stem + "-sampled")
         h = max(cv["horizons"], key=float)
         base.append(f"| {cv['dataset']} | {cv['unit']} | {cells(cv['horizons'][h])} | "
-                    f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], ('joint_ade', 'joint_fde')) if sc else '-'} |")
+                    f"{cells(sc['horizons'][h]) if sc else '-'} | {cells(sc['horizons'][h], JOINT, sc) if sc else '-'} |")
     out += base + ["", "Command: `lrvq evaluate --dataset D --method cv` and `--method cv-sampled --k 20` "
                    "(noise scales fitted on the fit split).", ""]
     for md in sorted(Path("docs").glob("ablation_*.md")):

@@ -86,7 +86,19 @@ def test_coherence_follows_the_select_mode(sdd):
     past = _walks(1, 2)
     assert sdd.predict(past, k=3, select="none", steps=2).coherent is True
     assert sdd.predict(past, select="kmeans", **SMALL).coherent is False
-    assert sdd.predict(past, select="uniform", **SMALL).coherent is False
+    assert sdd.predict(past, select="uniform", **SMALL).coherent is True  # one index set per scene
+    assert sdd.predict(past, select="kmeans-scene", **SMALL).coherent is True
+
+
+def test_evaluate_selections_one_draw_equals_each_alone(sdd):
+    import lrvq
+
+    scenes = lrvq.load_dataset("sdd", "test").subset(range(4))
+    runs = lrvq.evaluate_selections(sdd, scenes, k=3, samples=6, selects=("kmeans", "kmeans-scene"), steps=2)
+    assert [r.extra["select"] for r in runs] == ["kmeans", "kmeans-scene"]
+    assert runs[0].horizons["4.8"]["joint_ade"] is None and runs[0].extra["coherent"] is False
+    alone = lrvq.evaluate(sdd, scenes, k=3, samples=6, select="kmeans-scene", steps=2)
+    assert alone.horizons == runs[1].horizons and alone.horizons["4.8"]["joint_ade"] is not None
 
 
 def test_predict_rejects_bad_input_with_clear_errors(sdd):

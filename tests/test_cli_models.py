@@ -72,11 +72,36 @@ def test_evaluate_forecaster(runs, capsys):
     assert r["k"] == 3 and r["num_scenes"] == 33 and r["num_agents"] == 99
     for h in r["horizons"].values():
         assert set(h) >= {"ade", "fde", "joint_ade", "joint_fde"}
-        assert all(np.isfinite(v) and v >= 0 for v in h.values())
+        assert np.isfinite(h["ade"]) and np.isfinite(h["fde"]) and h["ade"] >= 0
+        assert h["joint_ade"] is None and h["joint_fde"] is None  # per-agent k-means: not coherent
     prior = r["extra"]["prior"]
     assert 0.0 <= prior["acc"] <= 1.0 and 0.0 <= prior["acc_masked"] <= 1.0
     assert r["extra"]["params"] == {"samples": 6, "select": "kmeans", "steps": 2, "rng": "per-scene (lrvq.rng)"}
     assert "prior code accuracy" in capsys.readouterr().out
+
+
+def test_evaluate_several_selections_from_one_draw(runs, capsys):
+    root, csv = runs
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--limit", 8, "--no-progress", "--select", "kmeans,kmeans-scene,uniform",
+                 "--output", root / "multi_{select}.json") == 0
+    runs_ = {m: json.loads((root / f"multi_{m}.json").read_text()) for m in ("kmeans", "kmeans-scene", "uniform")}
+    for m, r in runs_.items():
+        assert r["extra"]["select"] == m and r["extra"]["params"]["select"] == m
+        assert r["extra"]["modes_in_draw"] == ["kmeans", "kmeans-scene", "uniform"]
+        joint = r["horizons"]["4.8"]["joint_ade"] if "4.8" in r["horizons"] else next(iter(r["horizons"].values()))["joint_ade"]
+        assert (joint is None) == (m == "kmeans")
+        assert r["extra"]["coherent"] == (m != "kmeans")
+    out = capsys.readouterr().out
+    assert "joint '-' for lrvq 6->3 kmeans" in out
+    # the kmeans-scene row equals a run of kmeans-scene alone (one draw, separate streams)
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--limit", 8, "--no-progress", "--select", "kmeans-scene",
+                 "--output", root / "alone.json") == 0
+    assert json.loads((root / "alone.json").read_text())["horizons"] == runs_["kmeans-scene"]["horizons"]
+    with pytest.raises(SystemExit) as exit_:
+        _main("evaluate", "--checkpoint", root / "prior", "--select", "none,kmeans")
+    assert exit_.value.code == 2 and "own draw" in capsys.readouterr().err
 
 
 def test_evaluate_reconstruction(runs, capsys):

@@ -39,7 +39,7 @@ def _hand_case():
 
 def test_hand_computed_per_agent_and_joint():
     pred, batch = _hand_case()
-    out = compute_metrics(pred, batch)
+    out = compute_metrics(pred, batch, coherent=True)
     # Full horizon (2 steps). Per-agent: min ADE per agent 1, 1, 2; min FDE (independent of the
     # ADE choice) 1.5, 1, 2.
     assert out["2.0"]["ade"] == pytest.approx((1 + 1 + 2) / 3)
@@ -59,7 +59,7 @@ def test_hand_computed_per_agent_and_joint():
 
 def test_per_agent_errors_zero_on_padding_and_differ_from_joint():
     pred, batch = _hand_case()
-    e = agent_errors(pred, batch.future, batch.agent_mask, steps=2)
+    e = agent_errors(pred, batch.future, batch.agent_mask, steps=2, coherent=True)
     assert torch.allclose(e["ade"], torch.tensor([[1.0, 1.0], [2.0, 0.0]]))
     assert torch.allclose(e["joint_ade"], torch.tensor([[1.5, 1.0], [2.0, 0.0]]))
     assert torch.allclose(e["fde"], torch.tensor([[1.5, 1.0], [2.0, 0.0]]))
@@ -67,11 +67,11 @@ def test_per_agent_errors_zero_on_padding_and_differ_from_joint():
 
 def test_accumulating_two_batches_equals_one():
     pred, batch = _hand_case()
-    whole = compute_metrics(pred, batch)
+    whole = compute_metrics(pred, batch, coherent=True)
     acc = MetricAccumulator(INFO)
     for i in (0, 1):
         sub = batch.select(torch.tensor([i]))
-        acc.update(pred[i : i + 1, : sub.agent_mask.shape[1]], sub)
+        acc.update(pred[i : i + 1, : sub.agent_mask.shape[1]], sub, coherent=True)
     assert acc.num_agents == 3 and acc.num_scenes == 2
     parts = acc.compute()
     for h in whole:
@@ -85,7 +85,7 @@ def test_one_agent_per_scene_joint_equals_per_agent():
     truth = torch.randn(5, 1, 12, 2, generator=g)
     pred = torch.randn(5, 1, 6, 12, 2, generator=g)
     batch = SceneBatch(torch.zeros(5, 1, 8, 2), truth, torch.ones(5, 1, dtype=torch.bool), info)
-    out = compute_metrics(pred, batch)["4.8"]
+    out = compute_metrics(pred, batch, coherent=True)["4.8"]
     assert out["joint_ade"] == pytest.approx(out["ade"])
     assert out["joint_fde"] == pytest.approx(out["fde"])
     # and an independent numpy computation of the per-agent numbers
@@ -103,9 +103,63 @@ def test_horizon_keys_and_bad_shapes():
         MetricAccumulator(info, horizons=(5.0,))
     with pytest.raises(ValueError):
         agent_errors(torch.zeros(1, 2, 3, 20, 2), torch.zeros(1, 3, 20, 2),
-                     torch.ones(1, 2, dtype=torch.bool), 5)
+                     torch.ones(1, 2, dtype=torch.bool), 5, coherent=True)
 
 
 def test_empty_accumulator_gives_nan():
     out = MetricAccumulator(INFO).compute()
     assert math.isnan(out["2.0"]["ade"])
+
+
+# --------------------------------------------------------------------------- scene coherence
+
+
+def test_incoherent_predictions_get_null_joints_everywhere():
+    pred, batch = _hand_case()
+    out = compute_metrics(pred, batch, coherent=False)
+    coherent = compute_metrics(pred, batch, coherent=True)
+    for h in out:
+        assert out[h]["joint_ade"] is None and out[h]["joint_fde"] is None
+        assert out[h]["ade"] == pytest.approx(coherent[h]["ade"])  # per-agent numbers unchanged
+    e = agent_errors(pred, batch.future, batch.agent_mask, steps=2, coherent=False)
+    assert e["joint_ade"] is None and e["ade"] is not None
+    # one incoherent batch makes the whole accumulation's joints null
+    acc = MetricAccumulator(INFO)
+    acc.update(pred, batch, coherent=True)
+    acc.update(pred, batch, coherent=False)
+    assert acc.compute()["2.0"]["joint_ade"] is None
+    # callers must say: no default, and no truthy stand-ins
+    with pytest.raises(TypeError):
+        MetricAccumulator(INFO).update(pred, batch)
+    with pytest.raises(TypeError):
+        MetricAccumulator(INFO).update(pred, batch, coherent=1)
+
+
+def test_coupled_samples_joint_equals_per_agent_under_coherent_selection():
+    """Two agents whose samples are perfectly coupled (agent 1 = agent 0 + a fixed offset, and
+    so is the truth): any coherent selection gives joint == per-agent; per-agent uniform did not."""
+    from lrvq.sampling import is_scene_coherent, select
+
+    g = torch.Generator().manual_seed(0)
+    info = DatasetInfo("toy", 0.4, "m", 8, 12, (4.8,))
+    B, N, K, T = 30, 200, 20, 12
+    base = torch.cumsum(torch.randn(B, 1, N, T, 2, generator=g) * 0.3, dim=3)
+    offset = torch.tensor([5.0, -3.0])
+    samples = torch.cat([base, base + offset], dim=1)  # (B, 2, N, T, 2)
+    truth0 = torch.cumsum(torch.randn(B, 1, T, 2, generator=g) * 0.3, dim=2)
+    batch = SceneBatch(torch.zeros(B, 2, 8, 2), torch.cat([truth0, truth0 + offset], 1),
+                       torch.ones(B, 2, dtype=torch.bool), info)
+    for method in ("uniform", "kmeans-scene", "medoid-scene"):
+        pred = select(samples, K, method, generator=torch.Generator().manual_seed(1), agent_mask=batch.agent_mask)
+        out = compute_metrics(pred, batch, coherent=is_scene_coherent(method))["4.8"]
+        assert out["joint_ade"] == pytest.approx(out["ade"], rel=1e-5), method
+        assert out["joint_fde"] == pytest.approx(out["fde"], rel=1e-5), method
+    pred = select(samples[:, :, :K].contiguous(), K, "none")
+    out = compute_metrics(pred, batch, coherent=True)["4.8"]
+    assert out["joint_ade"] == pytest.approx(out["ade"], rel=1e-5)
+    # the old per-agent uniform draw (independent indices per agent) pairs unrelated samples:
+    # its "joint" number is far above the per-agent one, which is why it is refused now
+    idx = torch.rand(B, 2, N, generator=g).argsort(-1)[..., :K]
+    mixed = torch.gather(samples, 2, idx[..., None, None].expand(-1, -1, -1, T, 2))
+    wrong = compute_metrics(mixed, batch, coherent=True)["4.8"]
+    assert wrong["joint_ade"] > 1.2 * wrong["ade"]

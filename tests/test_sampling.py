@@ -108,3 +108,96 @@ def test_select_methods():
 def test_uniform_indices_distinct():
     idx = uniform_indices(50, 20, 20, torch.Generator().manual_seed(1))
     assert torch.equal(idx.sort(-1).values, torch.arange(20).expand(50, 20))
+
+
+# --------------------------------------------------------------------------- scene-level selection
+
+
+def _two_mode_scenes(B=3, N=40, T=4, seed=0):
+    """B scenes of 2 agents whose N joint samples come from two scene modes: in mode 0 agent 0
+    goes right while agent 1 goes up, in mode 1 agent 0 goes left while agent 1 goes down.
+    Per agent both directions are equally common; only the pairing tells the modes apart."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(1, T + 1, dtype=torch.float32)[:, None]
+    right, up = t * torch.tensor([1.0, 0.0]), t * torch.tensor([0.0, 1.0])
+    modes = torch.stack([torch.stack([right, up]), torch.stack([-right, -up])])  # (2, A, T, 2)
+    which = (torch.rand(B, N, generator=g) < 0.5).long()  # (B, N)
+    samples = modes[which].permute(0, 2, 1, 3, 4) * 5.0  # (B, A, N, T, 2)
+    samples = samples + 0.05 * torch.randn(samples.shape, generator=g)
+    return samples, modes * 5.0
+
+
+def test_selection_coherence_table():
+    from lrvq.sampling import SCENE_COHERENT, is_scene_coherent
+
+    assert [m for m in SCENE_COHERENT if not is_scene_coherent(m)] == ["kmeans"]
+    with pytest.raises(ValueError, match="unknown method"):
+        is_scene_coherent("kmeans-agent")
+    with pytest.raises(ValueError, match="unknown method"):
+        select(torch.zeros(1, 1, 4, 3, 2), 2, "bogus")
+
+
+def test_uniform_shares_one_index_set_per_scene():
+    B, A, N, T, K = 4, 3, 30, 5, 6
+    # sample n of agent a holds the value 100 * a + n everywhere: the index can be read back
+    samples = (100.0 * torch.arange(A)[:, None] + torch.arange(N)).view(1, A, N, 1, 1).expand(B, A, N, T, 2)
+    out = select(samples.contiguous(), K, "uniform", generator=torch.Generator().manual_seed(0))
+    idx = out[..., 0, 0] - 100.0 * torch.arange(A)[None, :, None]  # (B, A, K) sample indices
+    assert torch.equal(idx, idx[:, :1].expand_as(idx))  # the same indices for every agent
+    assert all(len(set(row.tolist())) == K for row in idx[:, 0])  # K distinct per scene
+    assert not torch.equal(idx[0, 0], idx[1, 0])  # drawn per scene, not once for all
+
+
+def test_scene_kmeans_finds_the_two_scene_modes():
+    samples, modes = _two_mode_scenes()
+    out = select(samples, 2, "kmeans-scene", generator=torch.Generator().manual_seed(1))  # (B, A, 2, T, 2)
+    for b in range(out.shape[0]):
+        found = out[b].permute(1, 0, 2, 3)  # (K, A, T, 2): each centroid is a whole scene
+        err = (found[:, None] - modes[None]).abs().amax(dim=(2, 3, 4))  # (K, modes)
+        assert err.min(1).values.max() < 0.1  # every centroid is one scene mode, pairing intact
+        assert set(err.argmin(1).tolist()) == {0, 1}  # and both modes are found
+    # medoid-scene returns real joint samples: every output is one input sample for all agents
+    med = select(samples, 2, "medoid-scene", generator=torch.Generator().manual_seed(1))
+    for b in range(med.shape[0]):
+        for k in range(2):
+            hits = (samples[b] == med[b, :, k : k + 1]).all(-1).all(-1).all(0)  # (N,)
+            assert hits.any()
+        assert torch.allclose(med[b], out[b], atol=0.3)  # near its centroid
+
+
+def test_scene_kmeans_ignores_padding():
+    samples, _ = _two_mode_scenes(B=2)
+    B, A, N, T, D = samples.shape
+    garbage = torch.randn(B, 1, N, T, D) * 1e6
+    garbage[0, 0, 3] = float("nan")
+    padded = torch.cat([samples[:, :1], garbage, samples[:, 1:]], dim=1)  # agent slot 1 is padding
+    mask = torch.tensor([[True, False, True]] * B)
+    ref = select(samples, 3, "kmeans-scene", generator=torch.Generator().manual_seed(2))
+    got = select(padded, 3, "kmeans-scene", generator=torch.Generator().manual_seed(2), agent_mask=mask)
+    assert torch.isfinite(got[:, [0, 2]]).all()
+    assert torch.allclose(got[:, [0, 2]], ref, atol=1e-5)
+
+
+def test_one_agent_scene_kmeans_is_per_agent_kmeans():
+    x = torch.randn(5, 1, 60, 6, 2, generator=torch.Generator().manual_seed(3))
+    scene = select(x, 4, "kmeans-scene", generator=torch.Generator().manual_seed(7))
+    agent = select(x, 4, "kmeans", generator=torch.Generator().manual_seed(7))
+    assert torch.allclose(scene, agent, atol=1e-6)
+    # with padding slots around the one real agent too
+    padded = torch.cat([torch.randn(5, 2, 60, 6, 2), x], dim=1)
+    mask = torch.tensor([[False, False, True]] * 5)
+    got = select(padded, 4, "kmeans-scene", generator=torch.Generator().manual_seed(7), agent_mask=mask)
+    assert torch.allclose(got[:, 2:], agent, atol=1e-5)
+
+
+def test_per_agent_kmeans_breaks_the_pairing_scene_kmeans_keeps():
+    """The reason for kmeans-scene: per-agent centroids of the two-mode scenes are the right
+    futures but centroid k of agent 0 and of agent 1 need not come from the same mode."""
+    samples, modes = _two_mode_scenes(B=40, seed=5)
+    per_agent = select(samples, 2, "kmeans", generator=torch.Generator().manual_seed(0))
+    direction = per_agent[..., -1, :].sum(-1).sign()  # (B, A, K): +1 right/up (mode 0), -1 mode 1
+    mixed = (direction[:, 0] != direction[:, 1]).any(-1)  # a centroid pairs right with down
+    assert mixed.any()
+    scene = select(samples, 2, "kmeans-scene", generator=torch.Generator().manual_seed(0))
+    direction = scene[..., -1, :].sum(-1).sign()
+    assert (direction[:, 0] == direction[:, 1]).all()

@@ -7,6 +7,7 @@ The public API (see docs/API.md)::
     scenes = lrvq.load_dataset("sdd", "test").subset(range(10))  # -> SceneSet
     forecast = f.predict(scenes, k=20)                          # -> Forecast
     results = lrvq.evaluate(f, scenes)                          # -> Results
+    several = lrvq.evaluate_selections(f, scenes)               # one draw, -> [Results] per selection
 
 The names are imported on first use, so ``import lrvq`` (and the ``lrvq`` command's start)
 does not pay for torch until something needs it.
@@ -14,7 +15,7 @@ does not pay for torch until something needs it.
 
 __version__ = "0.1.0"
 
-_API = ("Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset")
+_API = ("Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset")
 _CONFIG = "Config"  # lrvq.config.Config: the settings of a training run (configs/*.yaml)
 __all__ = ["__version__", *_API, _CONFIG]
 

@@ -25,12 +25,13 @@ from lrvq import data as lrvq_data  # looked up at call time (tests stand in for
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation import model_report
 from lrvq.evaluation.baselines import BASELINES, get_baseline
-from lrvq.evaluation.report import evaluate_predictor, format_flat, format_table, read_json, write_json
+from lrvq.evaluation.report import (evaluate_modes, evaluate_predictor, format_flat, format_table, read_json,
+                                   write_json)
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
-from lrvq.sampling import is_scene_coherent
+from lrvq.sampling import is_scene_coherent, parse_selects
 from lrvq.weights import resolve_checkpoint, validated_sample_steps
 
-__all__ = ["Forecast", "Forecaster", "Results", "evaluate", "load", "load_dataset"]
+__all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset"]
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,8 @@ class Forecast:
     coherent:  True when sample k of every agent of a scene comes from one joint draw of the
                scene (so joint, scene-level metrics mean something); decided by ``select``
     unit:      "px" or "m"; step_seconds: time between two future steps
-    select:    how N guesses were reduced to K ("kmeans", "uniform", "none")
+    select:    how N guesses were reduced to K ("kmeans", "kmeans-scene", "medoid-scene",
+               "uniform", "none"; :data:`lrvq.sampling.SCENE_COHERENT` says which are coherent)
     """
 
     positions: np.ndarray
@@ -372,3 +374,55 @@ def evaluate(
                                 batch_size=batch_size or 256, seed=seed, device=device, progress=progress,
                                 extra=extra)
     return Results.from_dict(record)
+
+
+def _method_label(samples: int, k: int, select: str) -> str:
+    return f"lrvq {samples}->{k} {select}" if select != "none" else f"lrvq N=K={k}"
+
+
+def evaluate_selections(
+    model: Forecaster,
+    scenes: SceneSet,
+    k: int = 20,
+    samples: int = 200,
+    selects: Sequence[str] = ("kmeans", "kmeans-scene", "uniform"),
+    steps: int | None = None,
+    seed: int = 0,
+    *,
+    batch_size: int | None = None,
+    progress: bool = False,
+    diagnostics: bool = False,
+    dataset: str | None = None,
+    extra: dict[str, Any] | None = None,
+) -> list[Results]:
+    """Score several N -> K selections of **one** draw of ``samples`` guesses per batch: one
+    :class:`Results` per method of ``selects``, in order.
+
+    Sampling is the whole cost and the reductions are cheap, so this costs about one
+    :func:`evaluate`. Each method's numbers equal those of :func:`evaluate` with that method
+    alone (each reduction has its own seeded stream). Joint metrics are ``None`` for methods
+    that are not scene-coherent (``kmeans``). ``none`` (N = K) is its own draw: use
+    :func:`evaluate`. ``extra["seconds"]`` is the time of the shared draw.
+    """
+    if not isinstance(model, Forecaster):
+        raise TypeError(f"evaluate_selections needs a Forecaster (lrvq.load), got {type(model).__name__}")
+    if not isinstance(scenes, SceneSet):
+        raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    selects = parse_selects(selects)
+    predictor = ForecastPredictor(model.model, samples, selects, steps)
+    records = evaluate_modes(
+        predictor, scenes, k, methods={m: _method_label(samples, k, m) for m in selects}, dataset=dataset,
+        batch_size=batch_size or 64, seed=seed, device=model.device, progress=progress,
+        extra={"checkpoint": model.source, **dict(extra or {})},
+    )
+    report = None
+    if diagnostics:
+        report = model_report.diagnostics(model.model, scenes, records[0]["extra"]["seconds"],
+                                          records[0]["num_agents"])
+        if len(selects) > 1:
+            report["summary"] += f" ({len(selects)} selections of one draw)"
+    for select, record in zip(selects, records):
+        record["extra"]["params"] = {**predictor.params(), "select": select}
+        if report:
+            record["extra"].update(report)
+    return [Results.from_dict(r) for r in records]

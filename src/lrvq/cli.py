@@ -93,6 +93,29 @@ def _positive_int(text: str) -> int:
 _positive_int.__name__ = "positive int"  # argparse names the type in its messages
 
 
+def _selects(text: str) -> str:
+    """A comma-separated list of selection methods, checked (kept as text)."""
+    from lrvq.sampling import parse_selects
+
+    try:
+        return ",".join(parse_selects(text))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _select(text: str) -> str:
+    """One selection method."""
+    from lrvq.sampling import SCENE_COHERENT
+
+    if text not in SCENE_COHERENT:
+        raise argparse.ArgumentTypeError(f"choose from {', '.join(SCENE_COHERENT)}, got {text!r}")
+    return text
+
+
+_selects.__name__ = "selection list"
+_select.__name__ = "selection"
+
+
 # --------------------------------------------------------------------------- evaluate
 
 
@@ -112,8 +135,9 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
                    help="predictions per agent (default: 20; cv always uses 1)")
     p.add_argument("--samples", type=_positive_int, default=200,
                    help="guesses N per agent before selection (default: 200)")
-    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"),
-                   help="N -> K: k-means centroids, K uniform of N, or none (N = K)")
+    p.add_argument("--select", default="kmeans", type=_selects,
+                   help="N -> K, one or several comma-separated (scored from one draw): kmeans (per "
+                        "agent; joint metrics null), kmeans-scene, medoid-scene, uniform; or none (N = K)")
     p.add_argument("--steps", type=_positive_int, default=None,
                    help="reverse diffusion steps (default: the checkpoint's prior.sample_steps; "
                         "at most Psi, fewer skip steps)")
@@ -150,12 +174,16 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         if not args.method or not args.dataset:
             raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
         results = _evaluate_baseline(args)
-    print(results.table())
-    if results.summary:
-        print(results.summary)
+    from lrvq.evaluation.report import format_table, output_paths
+
+    runs = results if isinstance(results, list) else [results]
+    print(format_table([r.to_dict() for r in runs]) if runs[0].horizons else runs[0].table())
+    if runs[0].summary:
+        print(runs[0].summary)
     if args.output:
-        path = results.to_json(args.output)
-        print(f"results written to {path}")
+        modes = [r.extra.get("params", {}).get("select", "") for r in runs]
+        for r, path in zip(runs, output_paths(args.output, modes)):
+            print(f"results written to {r.to_json(path)}")
     return 0
 
 
@@ -182,7 +210,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        allow_other_dataset: bool = False):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
-    the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes."""
+    the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes (a list of
+    them when ``select`` names several methods, comma-separated)."""
     import lrvq
     from lrvq.checkpoints import read_checkpoint
     from lrvq.evaluation.model_report import load_split, reconstruction_report
@@ -195,6 +224,10 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
     forecaster = lrvq.load(checkpoint, device)
+    if "," in select:  # several selections: one draw of N guesses, one Results each
+        return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
+                                        batch_size=batch_size, progress=progress, diagnostics=True,
+                                        dataset=dataset, extra={"limit": limit})
     return lrvq.evaluate(forecaster, scenes, k, samples, select, steps, seed, batch_size=batch_size,
                          progress=progress, diagnostics=True, dataset=dataset, extra={"limit": limit})
 
@@ -379,7 +412,9 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--output", "-o", required=True, help="forecasts CSV (one row per agent, sample, step)")
     p.add_argument("--k", type=_positive_int, default=20)
     p.add_argument("--samples", type=_positive_int, default=200)
-    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"))
+    p.add_argument("--select", default="kmeans", type=_select,
+                   help="N -> K: kmeans (per agent), kmeans-scene, medoid-scene, uniform, none (N = K); "
+                        "the output's coherent column says whether rows with one sample index form one scene future")
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
     p.add_argument("--frame-step", type=_positive_int, default=None,
                    help="frames between two steps (default: the smallest gap within a track)")
@@ -414,7 +449,7 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", nargs="+", metavar="LABEL=LOG.jsonl", help="learning curves instead of a scene")
     p.add_argument("--k", type=_positive_int, default=20)
     p.add_argument("--samples", type=_positive_int, default=200)
-    p.add_argument("--select", default="kmeans", choices=("kmeans", "uniform", "none"))
+    p.add_argument("--select", default="kmeans", type=_select)
     p.add_argument("--steps", type=_positive_int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")

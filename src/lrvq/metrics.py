@@ -17,6 +17,11 @@ Exactly how each number is formed:
   its agent count, and with one agent per scene ``joint_ade == ade``).
 * ``joint_fde``: the same with FDE@h (its own scene-level choice of ``k``).
 
+The joint metrics are only meaningful when the K samples are **scene-coherent** (sample ``k``
+of every agent comes from one joint draw of the scene). Every entry point therefore takes a
+required ``coherent`` flag, and for incoherent predictions (e.g. per-agent k-means) the joint
+values are ``None``: nothing ever pairs index ``k`` of unrelated reductions.
+
 Padded agents (``agent_mask == False``) are excluded everywhere, whatever values they hold.
 Sums and counts are kept in float64 so that :class:`MetricAccumulator` gives the same numbers
 however a split is cut into batches.
@@ -65,14 +70,19 @@ def _distances(pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor
     return torch.where(agent_mask.bool()[:, :, None, None], dist, torch.zeros((), dtype=dist.dtype))
 
 
-def _errors(dist: torch.Tensor, agent_mask: torch.Tensor, steps: int) -> dict[str, torch.Tensor]:
+def _errors(
+    dist: torch.Tensor, agent_mask: torch.Tensor, steps: int, coherent: bool
+) -> dict[str, torch.Tensor | None]:
     if not 1 <= steps <= dist.shape[-1]:
         raise ValueError(f"horizon of {steps} steps is outside the {dist.shape[-1]}-step future")
     per_sample = {"ade": dist[..., :steps].mean(-1), "fde": dist[..., steps - 1]}  # (B, A, K)
     n = agent_mask.sum(1).clamp(min=1).to(dist.dtype)  # (B,)
-    out = {}
+    out: dict[str, torch.Tensor | None] = {}
     for name, err in per_sample.items():
         out[name] = err.min(dim=2).values
+        if not coherent:
+            out[f"joint_{name}"] = None
+            continue
         scene_mean = err.sum(1) / n[:, None]  # (B, K); padded rows are zero
         best = scene_mean.argmin(dim=1)  # (B,)
         out[f"joint_{name}"] = err.gather(2, best[:, None, None].expand(-1, err.shape[1], 1))[..., 0]
@@ -80,14 +90,15 @@ def _errors(dist: torch.Tensor, agent_mask: torch.Tensor, steps: int) -> dict[st
 
 
 def agent_errors(
-    pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor, steps: int
-) -> dict[str, torch.Tensor]:
+    pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor, steps: int, *, coherent: bool
+) -> dict[str, torch.Tensor | None]:
     """Per-agent errors at a horizon of ``steps``: a dict of (B, A) tensors, zero on padding.
 
     Keys are :data:`METRIC_NAMES`; entry ``[b, a]`` is agent ``a``'s error in scene ``b``
-    (for the joint metrics, under its scene's chosen sample). Useful for per-scene analysis.
+    (for the joint metrics, under its scene's chosen sample; ``None`` unless ``coherent``).
+    Useful for per-scene analysis.
     """
-    return _errors(_distances(pred, truth, agent_mask), agent_mask, steps)
+    return _errors(_distances(pred, truth, agent_mask), agent_mask, steps, coherent)
 
 
 class MetricAccumulator:
@@ -95,8 +106,10 @@ class MetricAccumulator:
 
     >>> acc = MetricAccumulator(info)
     >>> for batch in sceneset.batches(256):
-    ...     acc.update(model.predict(batch, k=20), batch)
+    ...     acc.update(model.predict(batch, k=20), batch, coherent=True)
     >>> acc.compute()["4.8"]["ade"]
+
+    The joint averages are ``None`` as soon as one batch was not scene-coherent.
     """
 
     def __init__(self, info: DatasetInfo, horizons: tuple[float, ...] | None = None) -> None:
@@ -109,33 +122,48 @@ class MetricAccumulator:
         self.sums = {key: torch.zeros(len(METRIC_NAMES), dtype=torch.float64) for key in self.steps}
         self.num_agents = 0
         self.num_scenes = 0
+        self.coherent = True  # stays True only while every batch was scene-coherent
 
-    def update(self, pred: torch.Tensor, batch: SceneBatch) -> None:
-        """Add one batch of predictions ``(B, A, K, T, 2)`` for ``batch``."""
-        self.update_tensors(pred, batch.future, batch.agent_mask)
+    def update(self, pred: torch.Tensor, batch: SceneBatch, *, coherent: bool) -> None:
+        """Add one batch of predictions ``(B, A, K, T, 2)`` for ``batch``; ``coherent``: whether
+        sample k of every agent of a scene comes from one joint draw (see the module doc)."""
+        self.update_tensors(pred, batch.future, batch.agent_mask, coherent=coherent)
 
     def update_tensors(
-        self, pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor
+        self, pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor, *, coherent: bool
     ) -> None:
+        if not isinstance(coherent, bool):
+            raise TypeError(f"coherent must be True or False, got {coherent!r}")
+        self.coherent = self.coherent and coherent
         dist = _distances(pred, truth, agent_mask)
         for key, steps in self.steps.items():
-            errs = _errors(dist, agent_mask, steps)
-            totals = torch.stack([errs[m].double().sum() for m in METRIC_NAMES])
+            errs = _errors(dist, agent_mask, steps, self.coherent)
+            zero = torch.zeros((), dtype=torch.float64)
+            totals = torch.stack([zero if errs[m] is None else errs[m].double().sum() for m in METRIC_NAMES])
             self.sums[key] += totals.cpu()
         self.num_agents += int(agent_mask.sum())
         self.num_scenes += int(agent_mask.any(dim=1).sum())
 
-    def compute(self) -> dict[str, dict[str, float]]:
-        """``{horizon key: {ade, fde, joint_ade, joint_fde}}``; NaN if no agent was seen."""
+    def compute(self) -> dict[str, dict[str, float | None]]:
+        """``{horizon key: {ade, fde, joint_ade, joint_fde}}``; NaN if no agent was seen, the
+        joint entries ``None`` if any batch was not scene-coherent."""
         n = self.num_agents
+
+        def value(name: str, total: torch.Tensor) -> float | None:
+            if name.startswith("joint_") and not self.coherent:
+                return None
+            return float(total) / n if n else float("nan")
+
         return {
-            key: {m: (float(s[i]) / n if n else float("nan")) for i, m in enumerate(METRIC_NAMES)}
+            key: {m: value(m, s[i]) for i, m in enumerate(METRIC_NAMES)}
             for key, s in self.sums.items()
         }
 
 
-def compute_metrics(pred: torch.Tensor, batch: SceneBatch) -> dict[str, dict[str, float]]:
+def compute_metrics(
+    pred: torch.Tensor, batch: SceneBatch, *, coherent: bool
+) -> dict[str, dict[str, float | None]]:
     """Metrics of one batch (shortcut for a one-update :class:`MetricAccumulator`)."""
     acc = MetricAccumulator(batch.info)
-    acc.update(pred, batch)
+    acc.update(pred, batch, coherent=coherent)
     return acc.compute()

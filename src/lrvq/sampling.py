@@ -1,14 +1,17 @@
-"""Reduce N sampled futures per agent to K predictions (the paper's k-means "guesses" step).
+"""Reduce N sampled futures to K predictions (the paper's k-means "guesses" step).
 
-All k-means problems (every agent of every scene) are solved at once: the only Python loops
-run over Lloyd iterations and over the K sequential picks of k-means++, each batched over the
-P problems. The original code ran one problem at a time.
+Per agent (``kmeans``, the paper's choice) or per scene (``kmeans-scene``, ``medoid-scene``,
+``uniform``): only the scene-level reductions keep the K samples *scene-coherent* (sample k of
+every agent from one joint draw), which the joint metrics need; :data:`SCENE_COHERENT` records
+which is which. All k-means problems (every agent, or every scene) are solved at once: the only
+Python loops run over Lloyd iterations and over the K sequential picks of k-means++, each
+batched over the P problems. The original code ran one problem at a time.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Sequence
 
 import torch
 
@@ -135,35 +138,118 @@ def uniform_indices(p: int, n: int, k: int, generator: torch.Generator | None = 
     return keys.argsort(dim=-1)[:, :k]
 
 
-# Per N -> K method: does sample k of every agent of a scene come from one joint draw of the
-# scene (what joint, scene-level metrics assume)? ``none`` keeps the raw joint draws; per-agent
-# k-means and per-agent uniform picks mix draws between agents. The one place that says so.
-SCENE_COHERENT = {"kmeans": False, "uniform": False, "none": True}
+# Every N -> K reduction, and whether its K samples are scene-coherent: sample k of every agent
+# of a scene comes from one joint draw of the whole scene, so that pairing index k across
+# agents (the joint metrics) means something.
+SCENE_COHERENT: dict[str, bool] = {
+    "kmeans": False,       # per agent: centroid k of two agents come from unrelated clusterings
+    "kmeans-scene": True,  # the scene's N joint samples clustered as whole-scene vectors
+    "medoid-scene": True,  # the real joint sample nearest each kmeans-scene centroid
+    "uniform": True,       # one index set per scene, shared by its agents
+    "none": True,          # N = K raw joint samples
+}
+
+INCOHERENT_REASON = (
+    "joint_ade/joint_fde are null for per-agent selection ({method}): sample k of two agents "
+    "comes from unrelated reductions, so no sample index is one scene sample"
+)
 
 
 def is_scene_coherent(method: str) -> bool:
-    """Whether ``select(..., method)`` keeps the K samples of a scene coherent across agents."""
-    try:
-        return SCENE_COHERENT[method]
-    except KeyError:
-        raise ValueError(f"unknown method {method!r} ({' | '.join(SCENE_COHERENT)})") from None
+    """Whether :func:`select` with ``method`` keeps the K samples scene-coherent (the one place
+    that says so: :data:`SCENE_COHERENT`)."""
+    if method not in SCENE_COHERENT:
+        raise ValueError(f"unknown method {method!r} ({' | '.join(SCENE_COHERENT)})")
+    return SCENE_COHERENT[method]
+
+
+def parse_selects(text: str | Sequence[str]) -> tuple[str, ...]:
+    """``"kmeans,kmeans-scene"`` (or a sequence) -> ``("kmeans", "kmeans-scene")``, each name
+    checked; ``none`` (N = K) is its own draw and cannot be combined with others."""
+    names = tuple(dict.fromkeys(n.strip() for n in (text.split(",") if isinstance(text, str) else text)))
+    for name in names:
+        if name not in SCENE_COHERENT:
+            raise ValueError(f"unknown method {name!r}; choose from {', '.join(SCENE_COHERENT)}")
+    if not names:
+        raise ValueError("give at least one selection method")
+    if "none" in names and len(names) > 1:
+        raise ValueError("selection 'none' (N = K) is its own draw; run it separately")
+    return names
+
+
+def _scene_vectors(samples: torch.Tensor, agent_mask: torch.Tensor | None) -> torch.Tensor:
+    """``(B, A, N, T, 2)`` -> ``(B, N, A*T*2)`` whole-scene vectors, padded agents set to 0.
+
+    A padded agent is the same zero in every sample, so it adds nothing to any distance:
+    the clustering sees the real agents only, whatever values the padding held.
+    """
+    B, A, N, T, D = samples.shape
+    if agent_mask is not None:
+        if agent_mask.shape != (B, A):
+            raise ValueError(f"agent_mask {tuple(agent_mask.shape)} does not match samples {tuple(samples.shape)}")
+        keep = agent_mask.bool()[:, :, None, None, None]
+        samples = torch.where(keep, samples, torch.zeros((), dtype=samples.dtype, device=samples.device))
+    return samples.permute(0, 2, 1, 3, 4).reshape(B, N, A * T * D)
+
+
+def _from_scene_vectors(x: torch.Tensor, A: int, T: int, D: int) -> torch.Tensor:
+    """``(B, K, A*T*2)`` -> ``(B, A, K, T, 2)``."""
+    B, K, _ = x.shape
+    return x.reshape(B, K, A, T, D).permute(0, 2, 1, 3, 4).contiguous()
+
+
+def scene_kmeans(
+    samples: torch.Tensor,
+    k: int,
+    agent_mask: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+    iters: int = 20,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """K-means of each scene's N joint samples as whole-scene vectors (one problem per scene).
+
+    Returns ``centroids (B, A, K, T, 2)``, ``labels (B, N)`` and ``medoids (B, K)``: per
+    cluster, the index of its member nearest the centroid (the nearest sample overall for the
+    rare empty cluster). Batched over scenes exactly like per-agent :func:`kmeans`; a scene of
+    one agent gives the same centroids as per-agent k-means.
+    """
+    B, A, N, T, D = samples.shape
+    x = _scene_vectors(samples, agent_mask)
+    work = x if x.dtype in (torch.float32, torch.float64) else x.float()
+    cent, labels = kmeans(work, k, iters=iters, generator=generator)
+    d = _sq_dist(work, cent.to(work.dtype))  # (B, N, K)
+    member = labels.unsqueeze(-1) == torch.arange(k, device=x.device)  # (B, N, K)
+    inside = torch.where(member, d, torch.full((), float("inf"), dtype=d.dtype, device=d.device))
+    medoids = torch.where(member.any(1), inside.argmin(1), d.argmin(1))  # (B, K)
+    return _from_scene_vectors(cent.to(samples.dtype), A, T, D), labels, medoids
+
+
+def take_scene_samples(samples: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Samples ``idx (B, K)`` of every agent of each scene: ``(B, A, N, T, 2) -> (B, A, K, T, 2)``."""
+    B, A, N, T, D = samples.shape
+    index = idx[:, None, :, None, None].expand(B, A, idx.shape[1], T, D)
+    return torch.gather(samples, 2, index)
 
 
 def select(
     samples: torch.Tensor,
     k: int,
-    method: Literal["kmeans", "uniform", "none"] = "kmeans",
+    method: str = "kmeans",
     generator: torch.Generator | None = None,
     iters: int = 20,
+    agent_mask: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Turn ``(B, A, N, T, 2)`` sampled futures into ``(B, A, K, T, 2)`` predictions.
 
-    ``kmeans``: the K centroids of each agent's N futures (the paper's choice);
-    ``uniform``: K distinct futures drawn at random (the paper's baseline);
-    ``none``: requires ``N == K`` and returns ``samples`` unchanged.
+    ``kmeans``: the K centroids of each agent's N futures (the paper's choice; per agent, so
+    **not** scene-coherent); ``kmeans-scene``: the K centroids of each scene's N joint futures
+    (whole-scene vectors over the real agents of ``agent_mask``); ``medoid-scene``: the K real
+    joint samples nearest those centroids; ``uniform``: K distinct sample indices per scene,
+    shared by its agents (the paper's baseline); ``none``: requires ``N == K`` and returns
+    ``samples`` unchanged. :func:`is_scene_coherent` says which keep scenes coherent.
     """
     if samples.dim() != 5:
         raise ValueError(f"samples must be (B, A, N, T, 2), got {tuple(samples.shape)}")
+    is_scene_coherent(method)  # unknown methods fail here, before any work
     B, A, N, T, D = samples.shape
     if method == "none":
         if N != k:
@@ -171,12 +257,13 @@ def select(
         return samples
     if k > N:
         raise ValueError(f"cannot select K={k} of N={N} samples")
-    flat = samples.reshape(B * A, N, T * D)
     if method == "kmeans":
+        flat = samples.reshape(B * A, N, T * D)
         cent, _ = kmeans(flat, k, iters=iters, generator=generator)
         return cent.reshape(B, A, k, T, D)
     if method == "uniform":
-        idx = uniform_indices(B * A, N, k, generator, samples.device)
-        out = torch.gather(flat, 1, idx.unsqueeze(-1).expand(-1, -1, T * D))
-        return out.reshape(B, A, k, T, D)
-    raise ValueError(f"unknown method {method!r} (kmeans | uniform | none)")
+        return take_scene_samples(samples, uniform_indices(B, N, k, generator, samples.device))
+    centroids, _, medoids = scene_kmeans(samples, k, agent_mask, generator, iters)
+    if method == "kmeans-scene":
+        return centroids
+    return take_scene_samples(samples, medoids)  # medoid-scene

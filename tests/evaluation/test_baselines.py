@@ -47,7 +47,7 @@ def test_cv_exact_on_straight_lines():
     batch = _straight_lines([3, 1, 2])
     pred = ConstantVelocity().predict(batch)
     assert pred.shape == (3, 3, 1, 12, 2)
-    out = compute_metrics(pred, batch)["4.8"]
+    out = compute_metrics(pred, batch, coherent=True)["4.8"]
     assert out["ade"] == pytest.approx(0, abs=1e-3) and out["fde"] == pytest.approx(0, abs=1e-3)
 
 
@@ -75,8 +75,8 @@ def test_sampled_cv_fit_gives_positive_sigmas_and_beats_cv():
     assert model.params()["fit_agents"] == 180
     test = _noisy_walks([3] * 30, seed=2)
     sampled = compute_metrics(
-        model.predict(test.scenes, 20, torch.Generator().manual_seed(0)), test.scenes)["4.8"]
-    cv = compute_metrics(ConstantVelocity().predict(test.scenes), test.scenes)["4.8"]
+        model.predict(test.scenes, 20, torch.Generator().manual_seed(0)), test.scenes, coherent=True)["4.8"]
+    cv = compute_metrics(ConstantVelocity().predict(test.scenes), test.scenes, coherent=True)["4.8"]
     assert sampled["ade"] < cv["ade"]
 
 

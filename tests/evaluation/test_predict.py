@@ -14,7 +14,7 @@ from tests.synthetic import INFO, tiny_config
 torch.set_num_threads(1)
 
 STEP, K, T = 10, 3, INFO.future_len
-COLUMNS = ["scene", "agent_id", "obs_end_frame", "sample", "step", "frame", "x", "y"]
+COLUMNS = ["scene", "agent_id", "obs_end_frame", "sample", "step", "frame", "x", "y", "coherent"]
 
 
 @pytest.fixture(autouse=True)
@@ -102,3 +102,12 @@ def test_too_short_tracks_are_a_data_error(tmp_path, model):
     with pytest.raises(DataError, match="no window long enough"):
         forecast_csv(model, tmp_path / "short.csv", tmp_path / "o.csv", k=K, num_samples=6, progress=False)
     assert not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("select, coherent", [("kmeans", False), ("kmeans-scene", True), ("uniform", True)])
+def test_coherent_column_says_whether_a_sample_index_is_one_scene_future(tmp_path, model, select, coherent):
+    _write(tmp_path / "tracks.csv")
+    table = forecast_csv(model, tmp_path / "tracks.csv", tmp_path / "out.csv", k=K, num_samples=6,
+                         select=select, steps=2, progress=False)
+    assert (table["coherent"] == coherent).all()
+    assert (pd.read_csv(tmp_path / "out.csv")["coherent"] == coherent).all()

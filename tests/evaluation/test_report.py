@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from lrvq.data.batch import DatasetInfo, SceneSet, pack_scenes
 from lrvq.evaluation.baselines import ConstantVelocity, SampledConstantVelocity
@@ -83,3 +84,43 @@ def test_progress_bar_counts_agents_not_batches(monkeypatch):
     (bar,) = bars
     assert (bar.total, bar.unit) == (12, "agent")
     assert bar.steps == [5, 3, 4]  # scenes of (2, 3), (1, 2), (4) agents
+
+
+class _Shuffled:
+    """Sampled CV whose samples are shuffled per agent: like per-agent k-means, it keeps every
+    agent's futures but not their pairing, and says so by not claiming coherence."""
+
+    name = "shuffled"
+
+    def __init__(self):
+        self.inner = SampledConstantVelocity(0.3, 0.3)
+
+    def predict(self, batch, k, generator=None):
+        pred = self.inner.predict(batch, k, generator)
+        idx = torch.rand(pred.shape[:3], generator=generator).argsort(-1)
+        return torch.gather(pred, 2, idx[..., None, None].expand_as(pred))
+
+
+def test_predictor_not_declared_coherent_gets_null_joints_and_dashes():
+    s = _set()
+    r = evaluate_predictor(_Shuffled(), s, 20, progress=False)
+    assert r["extra"]["coherent"] is False
+    assert all(h["joint_ade"] is None and h["joint_fde"] is None for h in r["horizons"].values())
+    assert all(h["ade"] > 0 for h in r["horizons"].values())
+    assert "null" in r["extra"]["protocol"] and "per-agent" in r["extra"]["protocol"]
+    assert json.loads(json.dumps(r))["horizons"]["2.0"]["joint_ade"] is None  # JSON null
+    lines = format_table(r).splitlines()
+    joint = next(line for line in lines if line.startswith("shuffled (K=20) joint"))
+    assert joint.split("|")[1:] == [" - ", " -"] or all(c.strip() == "-" for c in joint.split("|")[1:])
+    assert lines[-1].startswith("joint '-' for shuffled")
+    assert evaluate_predictor(SampledConstantVelocity(0.3, 0.3), s, 20, progress=False)["extra"]["coherent"]
+
+
+def test_output_paths_one_per_mode(tmp_path):
+    from lrvq.evaluation.report import output_paths
+
+    assert output_paths(tmp_path / "r.json", ["kmeans"]) == [tmp_path / "r.json"]
+    assert output_paths(tmp_path / "r.json", ["kmeans", "uniform"]) == [tmp_path / "r_kmeans.json",
+                                                                       tmp_path / "r_uniform.json"]
+    assert output_paths(tmp_path / "sdd_lrvq_{select}.json", ["kmeans-scene", "uniform"]) == [
+        tmp_path / "sdd_lrvq_kmeans-scene.json", tmp_path / "sdd_lrvq_uniform.json"]

@@ -64,7 +64,8 @@ def test_sample_shape_and_seeding():
         run(0, steps=model.diffusion.steps + 1)
 
 
-@pytest.mark.parametrize("select, n", [("kmeans", 6), ("uniform", 6), ("none", 2)])
+@pytest.mark.parametrize("select, n", [("kmeans", 6), ("kmeans-scene", 6), ("medoid-scene", 6),
+                                       ("uniform", 6), ("none", 2)])
 def test_forecast_shapes_per_selection(select, n):
     model = _model().eval()
     batch = _batch()
@@ -124,6 +125,11 @@ def test_forecast_predictor_adapter():
     assert out.shape == (*batch.agent_mask.shape, 2, T, 2)
     assert p.params() == {"samples": 4, "select": "kmeans", "steps": 2, "rng": "per-scene (lrvq.rng)"}
     assert ForecastPredictor(model, select="none").params()["steps"] == model.diffusion.steps
+    assert p.coherent is False and ForecastPredictor(model, select="kmeans-scene").coherent is True
+    several = ForecastPredictor(model, 4, ("kmeans", "uniform"), steps=2)
+    assert several.coherence == {"kmeans": False, "uniform": True}
+    with pytest.raises(ValueError, match="several"):
+        several.predict(batch, 2)
 
 
 @pytest.mark.parametrize("budget", [1, 4096])
@@ -152,3 +158,23 @@ def test_forecast_with_scene_generators_does_not_depend_on_chunking():
                                    generator=rng))
     m = batch.agent_mask
     torch.testing.assert_close(outs[0][m], outs[1][m], atol=1e-4, rtol=0)
+
+
+def test_several_selections_from_one_draw_match_each_alone():
+    """forecast_modes samples once; each method's forecasts equal those of a run of it alone
+    (each reduction has its own stream seeded after sampling), under any chunking."""
+    model = _model().eval()
+    model.chunk_agent_samples = 7  # several chunks
+    batch = _batch(5)
+    modes = ("kmeans", "kmeans-scene", "medoid-scene", "uniform")
+    together = model.forecast_modes(batch.past, batch.agent_mask, 2, 6, modes, steps=2,
+                                    generator=torch.Generator().manual_seed(3))
+    assert list(together) == list(modes)
+    for m in modes:
+        alone = model.forecast(batch.past, batch.agent_mask, 2, 6, m, steps=2, generator=torch.Generator().manual_seed(3))
+        assert torch.equal(together[m], alone), m
+    assert not torch.equal(together["kmeans"], together["kmeans-scene"])
+    with pytest.raises(ValueError, match="own draw"):
+        model.forecast_modes(batch.past, batch.agent_mask, 2, 6, ("none", "kmeans"))
+    with pytest.raises(ValueError, match="unknown method"):
+        model.forecast_modes(batch.past, batch.agent_mask, 2, 6, ("kmeans", "nope"))

@@ -53,6 +53,9 @@ def test_shipped_sdd_model_reproduces_recorded_subset(shipped_sdd, tmp_path):
         assert ours["extra"]["reconstruction"][name] == recorded["extra"]["reconstruction"][name]
     for h, metrics in recorded["horizons"].items():
         for name, value in metrics.items():
+            if value is None:  # joint metrics of per-agent k-means: not scene-coherent
+                assert ours["horizons"][h][name] is None, (h, name)
+                continue
             assert abs(ours["horizons"][h][name] - value) <= tolerance(name), (h, name, ours["horizons"][h][name])
     assert ours["extra"]["machine"]["cpu"]  # every results file says which CPU made it
 

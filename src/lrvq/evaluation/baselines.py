@@ -38,6 +38,7 @@ class ConstantVelocity:
 
     name = "cv"
     stochastic = False
+    coherent = True  # one deterministic future per agent: any sample index is the scene's
 
     def fit(self, train_set: SceneSet | None = None) -> "ConstantVelocity":
         return self
@@ -91,6 +92,9 @@ class SampledConstantVelocity:
 
     name = "cv-sampled"
     stochastic = True
+    # Agents are perturbed independently, so sample k of every agent is one joint draw of a
+    # model whose agents are independent: the joint metrics are those of that model.
+    coherent = True
 
     # Coarse log-spaced grid (factor 2), then a finer one around its best point.
     SPEED_GRID = (0.03, 0.06, 0.125, 0.25, 0.5, 1.0)

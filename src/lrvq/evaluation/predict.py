@@ -4,8 +4,11 @@ The input is cut into past-only windows of the model's ``past_len`` steps (same 
 error messages as the ``csv:`` reader). By default each scene is forecast from its latest
 window ("now": the agents seen in all of the scene's last ``past_len`` frames); with
 ``all_windows`` every window is forecast. The output has one row per (window, agent, sample,
-step): ``scene, agent_id, obs_end_frame, sample, step, frame, x, y``, where ``frame`` is the
-frame number the forecast position is for (``obs_end_frame + step * frame_step``).
+step): ``scene, agent_id, obs_end_frame, sample, step, frame, x, y, coherent``, where ``frame``
+is the frame number the forecast position is for (``obs_end_frame + step * frame_step``) and
+``coherent`` says whether the rows of one window with the same ``sample`` form one joint scene
+future (``kmeans-scene``, ``medoid-scene``, ``uniform``, ``none``) or were reduced agent by
+agent (``kmeans``: sample k of two agents are unrelated).
 Agents that cannot be forecast are never dropped silently: a warning (stderr) names each, with
 the reason, and ``table.attrs["skipped"]`` lists them.
 """
@@ -23,6 +26,7 @@ from tqdm.auto import tqdm
 from lrvq.data import load_tracks_csv
 from lrvq.files import atomic_write, check_output
 from lrvq.rng import SceneRNG
+from lrvq.sampling import is_scene_coherent
 
 
 def skipped_agents(meta, chosen: np.ndarray, past_len: int, all_windows: bool) -> pd.DataFrame:
@@ -81,6 +85,7 @@ def forecast_csv(
 ) -> pd.DataFrame:
     check_output(output_path, inputs=[input_path])  # before any work; never overwrite the input
     vq = model.vqvae
+    coherent = is_scene_coherent(select)
     windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
     scenes, meta = windows.scenes, windows.meta
     chosen = np.arange(len(scenes)) if all_windows else latest_windows(meta.scene, meta.start_frame)
@@ -109,6 +114,7 @@ def forecast_csv(
             "frame": (np.repeat(end, k * T) + np.tile(np.arange(1, T + 1), n * k) * meta.frame_step),
             "x": xy[..., 0].reshape(-1),
             "y": xy[..., 1].reshape(-1),
+            "coherent": np.full(n * k * T, coherent),
         }))
     table = pd.concat(parts, ignore_index=True)
     skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)

@@ -5,7 +5,10 @@ A results dict (what :func:`evaluate_predictor` returns and :func:`write_json` s
     {"dataset": "sdd", "split": "test", "method": "cv", "k": 1,
      "num_scenes": 1999, "num_agents": 2829, "unit": "px",
      "horizons": {"4.8": {"ade": ..., "fde": ..., "joint_ade": ..., "joint_fde": ...}},
-     "extra": {"protocol": ..., "seconds": ..., ...}}
+     "extra": {"protocol": ..., "coherent": true, "seconds": ..., ...}}
+
+``joint_ade``/``joint_fde`` are ``null`` when the K samples are not scene-coherent (e.g.
+per-agent k-means); ``extra["protocol"]`` then says why and tables print ``-``.
 
 How each number is averaged is stated in :mod:`lrvq.metrics` (and copied into
 ``extra["protocol"]`` so a results file explains itself).
@@ -24,14 +27,25 @@ from lrvq.config import check_device
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.files import read_json_file, write_json_atomic
 from lrvq.metrics import PROTOCOL, MetricAccumulator
+from lrvq.sampling import INCOHERENT_REASON
 
 
 class Predictor(Protocol):
+    """What :func:`evaluate_predictor` runs. ``coherent``: whether sample k of every agent of a
+    scene comes from one joint draw; a predictor without the attribute is taken as incoherent
+    (its joint metrics are null). A predictor may instead offer ``predict_modes`` (several
+    reductions of one draw) with a ``coherence`` dict, see :func:`evaluate_modes`."""
+
     name: str
 
     def predict(
         self, batch: SceneBatch, k: int, generator: torch.Generator | None = None
     ) -> torch.Tensor: ...
+
+
+def protocol_text(coherent: bool, method: str) -> str:
+    """The protocol line of a results file: how each number is formed, and why joints are null."""
+    return PROTOCOL if coherent else f"{PROTOCOL}; {INCOHERENT_REASON.format(method=method)}"
 
 
 @torch.no_grad()
@@ -53,42 +67,95 @@ def evaluate_predictor(
     The sampling generator is seeded with ``seed`` and consumed in batch order, so a run is
     reproducible for a given batch size.
     """
+    name = method or predictor.name
+    coherent = getattr(predictor, "coherent", False)
+
+    def predict(batch, k, generator):
+        return {name: predictor.predict(batch, k, generator=generator)}
+
+    return _evaluate(predict, {name: coherent}, sceneset, k, dataset=dataset, batch_size=batch_size,
+                     seed=seed, device=device, progress=progress, extra=extra or {})[0]
+
+
+@torch.no_grad()
+def evaluate_modes(
+    predictor: Any,
+    sceneset: SceneSet,
+    k: int = 20,
+    *,
+    methods: dict[str, str],
+    dataset: str | None = None,
+    batch_size: int = 256,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+    progress: bool = True,
+    extra: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """One draw per batch, scored under several reductions: one results dict per mode.
+
+    ``predictor.predict_modes(batch, k, generator)`` returns ``{mode: (B, A, K, T, 2)}`` and
+    ``predictor.coherence[mode]`` says whether that mode is scene-coherent; ``methods`` maps
+    each mode to the ``method`` label of its results. ``extra["seconds"]`` is the time of the
+    shared draw and every reduction together (the same in each results dict).
+    """
+    names = {mode: methods[mode] for mode in predictor.coherence}
+
+    def predict(batch, k, generator):
+        return {names[m]: pred for m, pred in predictor.predict_modes(batch, k, generator).items()}
+
+    coherence = {names[m]: c for m, c in predictor.coherence.items()}
+    runs = _evaluate(predict, coherence, sceneset, k, dataset=dataset, batch_size=batch_size, seed=seed,
+                     device=device, progress=progress, extra=extra or {})
+    for mode, r in zip(predictor.coherence, runs):
+        r["extra"]["select"] = mode
+        r["extra"]["modes_in_draw"] = list(predictor.coherence)
+    return runs
+
+
+def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *, dataset, batch_size,
+              seed, device, progress, extra) -> list[dict[str, Any]]:
     check_device(str(device), "device")
     generator = torch.Generator(device=device).manual_seed(seed)
-    acc = MetricAccumulator(sceneset.info)
+    accs = {name: MetricAccumulator(sceneset.info) for name in coherence}
     start = time.perf_counter()
     # the bar counts agents, not batches: a batch costs about its agents x samples, and batches
     # differ many times over in agents (1 to 20+ per scene), so agents/s and the ETA stay honest
-    bar = tqdm(total=sceneset.num_agents, desc=f"evaluate {method or predictor.name}", unit="agent",
+    bar = tqdm(total=sceneset.num_agents, desc=f"evaluate {', '.join(coherence)}", unit="agent",
                disable=not progress, leave=False, smoothing=0.1)
     for batch in sceneset.batches(batch_size):
         batch = batch.to(device)
-        pred = predictor.predict(batch, k, generator=generator)
-        acc.update(pred, batch)
+        preds = predict(batch, k, generator)
+        for name, pred in preds.items():
+            accs[name].update(pred, batch, coherent=coherence[name])
         bar.update(int(batch.agent_mask.sum()))
     bar.close()
+    seconds = round(time.perf_counter() - start, 3)
     info = sceneset.info
-    return {
+    return [{
         "dataset": dataset or info.name,
         "split": sceneset.split,
-        "method": method or predictor.name,
+        "method": name,
         "k": k,
         "num_scenes": acc.num_scenes,
         "num_agents": acc.num_agents,
         "unit": info.unit,
         "horizons": acc.compute(),
         "extra": {
-            "protocol": PROTOCOL,
-            "seconds": round(time.perf_counter() - start, 3),
+            "protocol": protocol_text(coherence[name], name),
+            "coherent": coherence[name],
+            "seconds": seconds,
             "batch_size": batch_size,
             "seed": seed,
             "machine": machine(),
-            **(extra or {}),
+            **extra,
         },
-    }
+    } for name, acc in accs.items()]
 
 
-def _cell(ade: float, fde: float) -> str:
+def _cell(ade: float | None, fde: float | None) -> str:
+    """``ADE/FDE``, or ``-`` for a joint metric that is null (samples not scene-coherent)."""
+    if ade is None or fde is None:
+        return "-"
     return f"{ade:.2f}/{fde:.2f}"
 
 
@@ -124,7 +191,20 @@ def format_table(results: dict[str, Any] | Sequence[dict[str, Any]]) -> str:
         f"{first['num_scenes']} scenes), minADE/minFDE in {first['unit']}"
     )
     rule = "-+-".join("-" * w for w in widths)
-    return "\n".join([title, line(header), rule] + [line(r) for r in rows])
+    notes = [f"joint '-' for {r['method']}: samples not scene-coherent (per-agent selection)"
+             for r in runs if not r.get("extra", {}).get("coherent", True)]
+    return "\n".join([title, line(header), rule] + [line(r) for r in rows] + notes)
+
+
+def output_paths(path: str | Path, modes: Sequence[str]) -> list[Path]:
+    """Where the results of each selection mode go: ``path`` itself for one mode; for several,
+    ``path`` with ``{select}`` replaced by the mode, or ``_<mode>`` added before the suffix."""
+    path = Path(path)
+    if len(modes) == 1:
+        return [Path(str(path).replace("{select}", modes[0]))]
+    if "{select}" in str(path):
+        return [Path(str(path).replace("{select}", m)) for m in modes]
+    return [path.with_name(f"{path.stem}_{m}{path.suffix}") for m in modes]
 
 
 def format_flat(results: dict[str, Any]) -> str:

@@ -10,6 +10,8 @@ file.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import torch
 from torch import Tensor, nn
 
@@ -132,15 +134,44 @@ class LRVQ(nn.Module):
     ) -> Tensor:
         """K predictions per agent (B, A, K, T, 2): N guesses reduced by ``select``.
 
-        ``kmeans``: the K centroids of the N guesses (the paper's protocol, N=200 -> K=20);
-        ``uniform``: K of the N at random; ``none``: N = K raw samples. ``generator``: a
-        :class:`lrvq.rng.SceneRNG` (one generator per scene: a scene's forecasts do not depend
-        on the batch it is in) or a plain ``torch.Generator`` (consumed in batch order).
+        ``kmeans``: the K centroids of each agent's N guesses (the paper's protocol, N=200 ->
+        K=20; not scene-coherent); ``kmeans-scene`` / ``medoid-scene``: K scene modes of the
+        N joint guesses; ``uniform``: K of the N per scene at random; ``none``: N = K raw
+        samples. :func:`lrvq.sampling.is_scene_coherent` says which keep scenes coherent.
+        ``generator``: a :class:`lrvq.rng.SceneRNG` (one generator per scene: a scene's
+        forecasts do not depend on the batch it is in) or a plain ``torch.Generator``
+        (consumed in batch order).
         """
+        return self.forecast_modes(past, agent_mask, k, num_samples, (select,), steps, generator)[select]
+
+    @torch.no_grad()
+    def forecast_modes(
+        self,
+        past: Tensor,
+        agent_mask: Tensor,
+        k: int,
+        num_samples: int,
+        selects: Sequence[str],
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, Tensor]:
+        """One draw of N guesses, reduced by every method in ``selects``: ``{method: (B, A, K, T, 2)}``.
+
+        Sampling is the whole cost, so several reductions share it. Each reduction gets its
+        own generator, seeded from one number drawn from ``generator`` after each group's
+        sampling, so a method gives the same forecasts alone as beside others. ``none``
+        (N = K, no reduction) is its own draw and cannot be combined with others.
+        """
+        from lrvq.sampling import is_scene_coherent
         from lrvq.sampling import select as reduce_samples
 
-        n = k if select == "none" else num_samples
-        out = past.new_zeros(*agent_mask.shape, k, self.vqvae.future_len, 2)
+        selects = tuple(dict.fromkeys(selects))
+        for method in selects:
+            is_scene_coherent(method)  # unknown names fail before any sampling
+        if "none" in selects and len(selects) > 1:
+            raise ValueError("select 'none' (N = K) is its own draw; evaluate it separately")
+        n = k if selects == ("none",) else num_samples
+        outs = {m: past.new_zeros(*agent_mask.shape, k, self.vqvae.future_len, 2) for m in selects}
         budget = self.chunk_agent_samples if past.device.type == "cpu" else 1 << 20
         for idx in scene_chunks(agent_mask, n, budget):
             # trim the padding slots after the chunk's last real agent (not the agent count: a
@@ -149,14 +180,38 @@ class LRVQ(nn.Module):
             if not len(slots):  # no real agent in these scenes: nothing to forecast
                 continue
             a = int(slots.max()) + 1
+            mask = agent_mask[idx, :a]
             gen = generator.subset(idx.tolist()) if isinstance(generator, SceneRNG) else generator
-            guesses = self.sample(past[idx, :a], agent_mask[idx, :a], n, steps=steps, generator=gen)
-            pick = gen.rows_of(agent_mask[idx, :a]) if isinstance(gen, SceneRNG) else gen
-            out[idx, :a] = reduce_samples(guesses, k, select, generator=pick)
-        if not bool(torch.isfinite(out).all()):
+            guesses = self.sample(past[idx, :a], mask, n, steps=steps, generator=gen)
+            if selects == ("none",):
+                outs["none"][idx, :a] = guesses
+                continue
+            streams = selection_streams(gen, past.device)
+            for method in selects:
+                pred = reduce_samples(guesses, k, method, generator=streams(method, mask), agent_mask=mask)
+                outs[method][idx, :a] = torch.where(mask[:, :, None, None, None], pred, torch.zeros((), dtype=pred.dtype))
+        if not all(bool(torch.isfinite(out).all()) for out in outs.values()):
             raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
                              "or extreme coordinates, or the weights are damaged); nothing was written")
-        return out
+        return outs
+
+
+def selection_streams(generator: torch.Generator | SceneRNG | None, device: torch.device):
+    """``streams(method, mask)``: a fresh generator for each N -> K reduction of one draw, all
+    seeded from one number per scene drawn after sampling, so that a method reduces a draw the
+    same way alone or beside others. Per-agent k-means draws for each real agent (its rows of
+    the ``(B * A)`` grid), the scene-level methods once per scene."""
+    if isinstance(generator, SceneRNG):
+        seeds = [int(torch.randint(0, 2**62, (1,), generator=g, device=g.device)) for g in generator.generators]
+
+        def streams(method: str, mask: Tensor):
+            rng = SceneRNG([torch.Generator(device=g.device).manual_seed(s)
+                            for g, s in zip(generator.generators, seeds)])
+            return rng.rows_of(mask) if method == "kmeans" else rng.rows([1] * len(seeds))
+
+        return streams
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=device))
+    return lambda method, mask: torch.Generator(device=device).manual_seed(seed)
 
 
 def scene_rows(generator: SceneRNG, rep: AgentLayout, samples: int):
@@ -185,21 +240,47 @@ def scene_chunks(agent_mask: Tensor, samples: int, budget: int) -> list[Tensor]:
 
 
 class ForecastPredictor:
-    """Adapter so the evaluation report can run a trained LRVQ like any baseline."""
+    """Adapter so the evaluation report can run a trained LRVQ like any baseline.
+
+    ``select`` is one method or several (one draw of N guesses reduced each way, see
+    :meth:`LRVQ.forecast_modes`); :meth:`predict` serves the single-method case.
+    """
 
     stochastic = True
 
-    def __init__(self, model: LRVQ, num_samples: int = 200, select: str = "kmeans", steps: int | None = None):
-        self.model, self.num_samples, self.select, self.steps = model, num_samples, select, steps
-        self.name = f"lrvq {num_samples}->K {select}" if select != "none" else "lrvq N=K"
+    def __init__(self, model: LRVQ, num_samples: int = 200, select: str | Sequence[str] = "kmeans",
+                 steps: int | None = None):
+        from lrvq.sampling import is_scene_coherent
+
+        self.model, self.num_samples, self.steps = model, num_samples, steps
+        self.selects = (select,) if isinstance(select, str) else tuple(dict.fromkeys(select))
+        if not self.selects:
+            raise ValueError("give at least one selection method")
+        self.coherence = {m: is_scene_coherent(m) for m in self.selects}
+        self.select = self.selects[0] if len(self.selects) == 1 else ",".join(self.selects)
+        self.name = f"lrvq {num_samples}->K {self.select}" if self.selects != ("none",) else "lrvq N=K"
+
+    @property
+    def coherent(self) -> bool:
+        """Whether the single method's K samples are scene-coherent (see :data:`SCENE_COHERENT`)."""
+        if len(self.selects) != 1:
+            raise ValueError("several selection methods: use predict_modes and coherence[method]")
+        return self.coherence[self.selects[0]]
 
     def predict(self, batch, k: int, generator: torch.Generator | None = None) -> Tensor:
         """Forecasts of ``batch`` with one generator per scene, seeded from the run's seed (the
         seed ``generator`` was created with) and the scene's id in its split: the same scene
         gets the same forecasts whatever the batch size, ``--limit`` or scene order."""
+        if len(self.selects) != 1:
+            raise ValueError("several selection methods: use predict_modes")
+        return self.predict_modes(batch, k, generator)[self.selects[0]]
+
+    def predict_modes(self, batch, k: int, generator: torch.Generator | None = None) -> dict[str, Tensor]:
+        """``{method: forecasts}`` of one draw, with per-scene generators as :meth:`predict`."""
         if isinstance(generator, torch.Generator):
             generator = SceneRNG.from_keys(generator.initial_seed(), batch.scene_ids.tolist(), generator.device)
-        return self.model.forecast(batch.past, batch.agent_mask, k, self.num_samples, self.select, self.steps, generator)
+        return self.model.forecast_modes(batch.past, batch.agent_mask, k, self.num_samples, self.selects,
+                                         self.steps, generator)
 
     def params(self) -> dict:
         return {"samples": self.num_samples, "select": self.select,
