@@ -342,8 +342,9 @@ def _run_train(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     out = Path(args.out or Path(cfg.train.out_dir) / args.stage)
-    fit, val = _fit_val(cfg)
     info = dataset_info(cfg.data.dataset)
+    # the stage is built (and a prior's VQ-VAE checked against the dataset) before the data
+    # is read, so a mismatch is reported at once and without needing the data
     if args.stage == "vqvae":
         from lrvq.training.vqvae_stage import VQVAEStage
 
@@ -355,6 +356,7 @@ def _run_train(args: argparse.Namespace) -> int:
         if not args.vqvae:
             raise UsageError("train prior needs --vqvae CKPT (a stage-1 checkpoint)")
         stage = PriorStage(cfg, info, resolve_checkpoint(args.vqvae))
+    fit, val = _fit_val(cfg)
     _run_stage(stage, fit, val, out, args.resume, not args.no_progress)
     return 0
 
