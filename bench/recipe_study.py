@@ -35,6 +35,10 @@ RECIPES: dict[str, tuple[list[str], str]] = {
     "b32-cosine-ema": (SMALL + COSINE_EMA, "batch 32, warm-up + cosine lr, EMA (0.999) of the weights for validation"),
     "b32-cosine-ema-codes": (SMALL + COSINE_EMA + CODE_CARE, "+ k-means codebook init and dead-codeword re-seeding"),
     "b32-authors": (SMALL + COSINE_EMA + CODE_CARE + AUTHORS, "+ the authors' schedules: lambda_xi held at 0 for 30%, L2 loss, VQ weight ramp"),
+    # the winner at twice the budget: stage 1 of configs/sdd-cpu.yaml (`lrvq fit --config
+    # configs/sdd-cpu.yaml train.out_dir=<out>/sdd-cpu` trains it with its prior)
+    "sdd-cpu": (SMALL + COSINE_EMA + CODE_CARE + AUTHORS + ["train.epochs=160", "train.val_every=5"],
+                "b32-authors for 160 epochs (configs/sdd-cpu.yaml)"),
 }
 
 

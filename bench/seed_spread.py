@@ -48,14 +48,18 @@ def main() -> None:
         "horizon": horizon,
         "seeds": args.seeds,
         "per_seed": per_seed,
-        "mean": {m: statistics.mean(v) for m, v in per_seed.items()},
-        "sd": {m: statistics.stdev(v) for m, v in per_seed.items()},
+        # joint metrics are null for per-agent k-means (not scene-coherent): no spread to measure
+        "mean": {m: None if None in v else statistics.mean(v) for m, v in per_seed.items()},
+        "sd": {m: None if None in v else statistics.stdev(v) for m, v in per_seed.items()},
         "recon_ade": sorted({runs[s]["extra"]["reconstruction"]["recon_ade"] for s in args.seeds}),
         "machine": runs[args.seeds[0]]["extra"].get("machine") or machine(),
     }
     write_json_atomic(args.out, summary)
     for m in METRICS:
-        print(f"{m}: mean {summary['mean'][m]:.3f}, sd {summary['sd'][m]:.3f} over {len(args.seeds)} seeds")
+        if summary["sd"][m] is None:
+            print(f"{m}: null (not scene-coherent)")
+        else:
+            print(f"{m}: mean {summary['mean'][m]:.3f}, sd {summary['sd'][m]:.3f} over {len(args.seeds)} seeds")
     print(f"-> {args.out}")
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
-    "sdd": ("runs/sdd-fast", "configs/sdd-fast.yaml"),
+    "sdd": ("runs/sdd-cpu", "configs/sdd-cpu.yaml"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-fast", "configs/nfl-fast.yaml"),
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
@@ -52,6 +52,8 @@ def summarise_runs() -> None:
             best = min(vals, key=lambda v: v[1]) if vals else (None, None)
             out[stage] = {"epochs": rows[-1]["epoch"], "train_seconds": round(sum(r["seconds"] for r in rows), 1),
                           "best_epoch": best[0], f"best_{key}": best[1]}
+            if all("cpu_seconds" in r for r in rows):  # logs since the recipe study record CPU time
+                out[stage]["cpu_seconds"] = round(sum(r["cpu_seconds"] for r in rows), 1)
         if len(out) > 1:
             (RES / f"{name}_training.json").write_text(json.dumps(out, indent=2) + "\n")
 
@@ -124,7 +126,9 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     rec, prior = main["extra"]["reconstruction"], main["extra"]["prior"]
     lines += ["", f"Stage 1 reconstruction on test: ADE {rec['recon_ade']:.3f} / FDE {rec['recon_fde']:.3f} {main['unit']}, "
               f"codebook perplexity {rec['perplexity']:.2f}, codewords used {rec['usage']:.0%}. Prior code accuracy: "
-              f"{prior['acc_masked']:.3f} from all-[MASK] (the context alone), {prior['acc']:.3f} at random steps.", ""]
+              f"{prior['acc_masked']:.3f} from all-[MASK] (the context alone), {prior['acc']:.3f} at random steps"
+              + (f", {prior['acc_chain']:.3f} from one fully sampled reverse chain (the authors' measure)"
+                 if "acc_chain" in prior else "") + ".", ""]
     t = load(f"{key}_training")
     if t:
         lines.append(f"Budget: `{t['config']}`; stage 1 {t['vqvae']['epochs']} epochs "

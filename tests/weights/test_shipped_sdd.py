@@ -13,9 +13,9 @@ What is compared how:
   machine's numbers behave like another seed's. The tolerance per metric is
   ``3 * sqrt(2) * sd``, sd being the seed-to-seed standard deviation of this evaluation
   measured over 6 seeds by ``python bench/seed_spread.py`` (docs/results/sdd_shipped_subset_seeds.json,
-  on an AMD EPYC: sd ADE 0.19, FDE 0.98, joint ADE 0.91, joint FDE 1.74 px): the difference of
-  two independent draws has sd ``sqrt(2) * sd``, and 3 of those is exceeded by chance about
-  once in 370 runs. A model or protocol change moves these numbers far more.
+  on an AMD EPYC: sd ADE 0.48, FDE 1.13 px; the joint metrics of per-agent k-means are null):
+  the difference of two independent draws has sd ``sqrt(2) * sd``, and 3 of those is exceeded by
+  chance about once in 370 runs. A model or protocol change moves these numbers far more.
 """
 
 import json

@@ -1,0 +1,55 @@
+"""Compare forecasters on the validation split (model selection never looks at test).
+
+Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the first
+``--scenes`` validation scenes of a dataset, for each model and each number of reverse steps:
+
+    python bench/compare_on_val.py sdd runs/sdd-cpu/prior/best.safetensors --steps 10 20 \\
+        --out docs/results/sdd_candidates_val.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+import torch  # noqa: E402
+
+import lrvq  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
+    ap.add_argument("--dataset", default="sdd")
+    ap.add_argument("--scenes", type=int, default=200, help="first N validation scenes")
+    ap.add_argument("--steps", type=int, nargs="+", default=[10, 20])
+    ap.add_argument("--samples", type=int, default=200)
+    ap.add_argument("--select", default="kmeans")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    val = lrvq.load_dataset(args.dataset, "val")
+    val = val.subset(range(min(args.scenes, len(val))))
+    rows = []
+    for name in args.models:
+        model = lrvq.load(name)
+        for steps in args.steps:
+            t = time.time()
+            r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=0)
+            print(f"{name} ({steps} steps, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
+            rows.append({"model": name, "steps": steps, "seconds": round(time.time() - t, 1),
+                         "results": r.to_dict()})
+    if args.out:
+        args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "scenes": len(val),
+                                        "samples": args.samples, "select": args.select, "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
