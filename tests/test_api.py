@@ -90,7 +90,7 @@ def test_coherence_follows_the_select_mode(sdd):
     assert sdd.predict(past, select="kmeans-scene", **SMALL).coherent is True
 
 
-def test_evaluate_selections_one_draw_equals_each_alone(sdd):
+def test_evaluate_selections_one_draw_equals_each_alone(sdd, real_data):
     import lrvq
 
     scenes = lrvq.load_dataset("sdd", "test").subset(range(4))
