@@ -13,7 +13,7 @@ is for checking the script only (files then go to ``--out-dir``, which must not 
 docs/results). Prints each job's time and the total.
 
     OMP_NUM_THREADS=2 python bench/rescore_all.py [--datasets sdd nfl ...] [--threads 2]
-    python bench/rescore_all.py --limit 2 --out-dir /tmp/rescore-check      # a quick check
+    python bench/rescore_all.py --limit 2 --out-dir runs/rescore-check      # a quick check
 """
 
 from __future__ import annotations
