@@ -4,7 +4,10 @@ previous commit's (default e93f23b, the sampler before the speed-up), measured i
 The two samplers run in separate worker processes (the previous commit's ``src/`` is taken with
 ``git archive`` into a temporary folder), alternating old/new ``--repeats`` times so that a
 busy machine slows both alike; the report gives the median seconds per agent-trajectory of each
-and their ratio, with the ADE20/FDE20 of each on the same scenes (fixed seed). Settings:
+and their ratio, with the ADE20/FDE20 of each on the same scenes (fixed seed). Both samplers run
+the same weights, the previous commit's shipped model (the previous code cannot read the newer
+configs), so the ADE columns compare samplers, not models; the current shipped model gets one
+extra timing row with the new sampler (``current_model``). Settings:
 N = 200 -> K = 20 (k-means) at ``--steps`` reverse steps, N = K = 20 at ``--steps``, and
 200 -> 20 at 100 steps (on the first ``--scenes-100`` scenes: it is 10x dearer); the previous
 sampler runs the first two at its own default (``--baseline-steps``, 10), the new one at
@@ -43,20 +46,20 @@ def worker(spec: dict) -> list[dict]:
     try:  # the public API (after it landed) ...
         import lrvq
 
-        model = lrvq.load(spec["checkpoint"]).model
-        test = lrvq.load_dataset("sdd", "test", data_dir=spec["data_dir"])
+        load, test = (lambda c: lrvq.load(c).model), lrvq.load_dataset("sdd", "test", data_dir=spec["data_dir"])
     except AttributeError:  # ... or the previous commit's internals
         from lrvq.data import load_dataset
         from lrvq.training.prior_stage import load_forecaster
         from lrvq.weights import resolve_checkpoint
 
-        model, _ = load_forecaster(resolve_checkpoint(spec["checkpoint"]))
-        test = load_dataset("sdd", "test", data_dir=spec["data_dir"])
+        load, test = (lambda c: load_forecaster(resolve_checkpoint(c))[0]), load_dataset("sdd", "test", data_dir=spec["data_dir"])
     from lrvq.evaluation.report import evaluate_predictor
     from lrvq.models.lrvq import ForecastPredictor
 
+    models: dict = {}
     rows = []
     for run in spec["runs"]:
+        model = models.get(run["checkpoint"]) or models.setdefault(run["checkpoint"], load(run["checkpoint"]))
         scenes = test.subset(list(range(min(run["scenes"], len(test)))))
         predictor = ForecastPredictor(model, run["samples"], run["select"], run["steps"])
         start = time.perf_counter()
@@ -109,6 +112,23 @@ def denoiser_flops(checkpoint: str, steps: int) -> dict:
     return {"flops_per_agent_guess_step": counter.get_total_flops() / rep.N}
 
 
+def denoiser_flop(run: dict) -> float:
+    """Denoiser matmul FLOPs per agent of one run: S guesses x steps, except the first step, which
+    runs one row per agent (every guess starts all-[MASK], see ``LRVQ.sample_codes``)."""
+    S, steps = run["samples"], run["steps"]
+    return FLOPS[0] * (S * (steps - 1) + 1)
+
+
+def cpu_name() -> str:
+    try:
+        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or "unknown CPU"
+
+
+FLOPS: list[float] = []
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default="sdd")
@@ -129,26 +149,31 @@ def main() -> None:
         print(json.dumps(worker(json.loads(args.worker))))
         return
     sys.path.insert(0, str(ROOT / "src"))  # this checkout's lrvq, whatever is installed
-    steps = args.steps
-    if not steps:
-        import lrvq
+    import lrvq
 
-        steps = [lrvq.load(args.checkpoint).model.sample_steps]
-    runs = [dict(samples=200, select="kmeans", steps=s, scenes=args.scenes) for s in steps]
-    runs += [dict(samples=20, select="none", steps=steps[0], scenes=args.scenes),
-             dict(samples=200, select="kmeans", steps=100, scenes=args.scenes_100)]
-
-    def previous(run: dict) -> dict:  # the previous sampler at ITS default steps (100 stays 100)
-        return {**run, "steps": run["steps"] if run["steps"] == 100 else args.baseline_steps}
-
-    old_runs = list({json.dumps(previous(r), sort_keys=True): previous(r) for r in runs}.values())
-    base = dict(checkpoint=args.checkpoint, threads=args.threads, data_dir=args.data_dir)
-    specs = {"previous": {**base, "runs": old_runs}, "new": {**base, "runs": runs}}
-    times: dict[str, list[list[float]]] = {"previous": [], "new": []}
-    last: dict[str, list[dict]] = {}
-    load = []
+    steps = args.steps or [lrvq.load(args.checkpoint).model.sample_steps]
     with tempfile.TemporaryDirectory() as tmp:
         sides = {"previous": previous_sources(args.baseline, Path(tmp)), "new": ROOT / "src"}
+        # both samplers run the SAME weights: the previous commit's shipped model (the previous
+        # code cannot read newer configs), so the ADE columns compare samplers, not models;
+        # the current shipped model gets one extra timing row (new sampler only)
+        shared = str(sides["previous"] / "lrvq" / "weights" / f"{args.checkpoint}.safetensors")
+        if not Path(shared).is_file():
+            shared = args.checkpoint
+        runs = [dict(samples=200, select="kmeans", steps=s, scenes=args.scenes, checkpoint=shared) for s in steps]
+        runs += [dict(samples=20, select="none", steps=steps[0], scenes=args.scenes, checkpoint=shared),
+                 dict(samples=200, select="kmeans", steps=100, scenes=args.scenes_100, checkpoint=shared)]
+        current = dict(samples=200, select="kmeans", steps=steps[0], scenes=args.scenes, checkpoint=args.checkpoint)
+
+        def previous(run: dict) -> dict:  # the previous sampler at ITS default steps (100 stays 100)
+            return {**run, "steps": run["steps"] if run["steps"] == 100 else args.baseline_steps}
+
+        old_runs = list({json.dumps(previous(r), sort_keys=True): previous(r) for r in runs}.values())
+        base = dict(threads=args.threads, data_dir=args.data_dir)
+        specs = {"previous": {**base, "runs": old_runs}, "new": {**base, "runs": runs + [current]}}
+        times: dict[str, list[list[float]]] = {"previous": [], "new": []}
+        last: dict[str, list[dict]] = {}
+        load = []
         for i in range(args.repeats):
             order = ["previous", "new"] if i % 2 == 0 else ["new", "previous"]
             for side in order:
@@ -159,31 +184,38 @@ def main() -> None:
                 print(side, [(r["samples"], r["steps"], round(r["seconds"] / r["agents"], 4), round(r["ade20"], 3))
                              for r in rows], flush=True)
     results = {
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads, {cpu_name()}",
         "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
+        "compared_on": f"the previous commit's shipped {args.checkpoint} weights (both samplers)",
         "baseline_commit": args.baseline, "repeats": args.repeats,
         "load_average_1min": {"min": min(load), "median": statistics.median(load), "max": max(load)},
         "runs": [],
     }
     flops = denoiser_flops(args.checkpoint, steps[0])
     results.update(flops)
+    FLOPS.append(flops["flops_per_agent_guess_step"])
     for j, run in enumerate(runs):
         o = old_runs.index(previous(run))
         old = statistics.median(t[o] for t in times["previous"])
         new = statistics.median(t[j] for t in times["new"])
         agents = last["new"][j]["agents"]
-        row = {**run, "previous_steps": previous(run)["steps"], "agents": agents,
+        label = f"{args.baseline}:src/lrvq/weights/{args.checkpoint}.safetensors" if run["checkpoint"] != args.checkpoint else args.checkpoint
+        row = {**run, "checkpoint": label, "previous_steps": previous(run)["steps"], "agents": agents,
                "previous_s_per_agent": round(old / agents, 4), "new_s_per_agent": round(new / agents, 4),
                "speedup": round(old / new, 2),
                "previous_ade20_fde20": [round(last["previous"][o][k], 3) for k in ("ade20", "fde20")],
                "new_ade20_fde20": [round(last["new"][j][k], 3) for k in ("ade20", "fde20")],
-               "new_denoiser_gflop_per_s": round(
-                   flops["flops_per_agent_guess_step"] * run["samples"] * run["steps"] * agents / new / 1e9, 1)}
+               "new_denoiser_gflop_per_s": round(denoiser_flop(run) * agents / new / 1e9, 1)}
         original = ORIGINAL_S_PER_AGENT.get((run["samples"], run["steps"]))
         if original:
             row["speedup_vs_original"] = round(original * agents / new, 1)
         results["runs"].append(row)
         print(row)
+    new = statistics.median(t[len(runs)] for t in times["new"])
+    agents = last["new"][len(runs)]["agents"]
+    results["current_model"] = {**current, "agents": agents, "new_s_per_agent": round(new / agents, 4),
+                                "new_ade20_fde20": [round(last["new"][len(runs)][k], 3) for k in ("ade20", "fde20")]}
+    print("current shipped model, new sampler:", results["current_model"])
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(results, indent=2) + "\n")
     print(f"written {args.output}")

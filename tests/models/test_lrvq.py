@@ -178,3 +178,31 @@ def test_several_selections_from_one_draw_match_each_alone():
         model.forecast_modes(batch.past, batch.agent_mask, 2, 6, ("none", "kmeans"))
     with pytest.raises(ValueError, match="unknown method"):
         model.forecast_modes(batch.past, batch.agent_mask, 2, 6, ("kmeans", "nope"))
+
+
+def test_first_reverse_step_runs_one_denoiser_row_per_agent():
+    """Every guess starts all-[MASK], so the first step computes one row per agent and shares
+    it; the chain must equal the one that runs every guess row through the denoiser."""
+    from lrvq.models.blocks import AgentLayout
+
+    model, batch, S, steps = _model().eval(), _batch(), 5, 4
+    rows = []
+    forward = model.denoiser.forward_samples
+    model.denoiser.forward_samples = lambda x, *a: rows.append(x.shape[0]) or forward(x, *a)
+    got = model.sample_codes(batch.past, batch.agent_mask, S, steps, torch.Generator().manual_seed(0))[0]
+    agents = int(batch.agent_mask.sum())
+    assert rows == [agents] + [agents * S] * (steps - 1)
+
+    # reference: the chain with every guess row through the denoiser at every step
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        layout = AgentLayout(batch.agent_mask)
+        h = model.vqvae.encode_context(batch.past, layout)
+        rep, source = layout.repeat(S, agent_major=True)
+        folded = model.denoiser.fold_context(layout.pack(h).index_select(0, source[::S]))
+        x = torch.full((rep.N, T), model.diffusion.mask_index, dtype=torch.long)
+        ts = model.diffusion.timesteps(steps).tolist()
+        for t, t_prev in zip(ts[:-1], ts[1:]):
+            x = model.diffusion.reverse_step(forward(x, t, folded, rep), x, t, t_prev, generator=gen)
+    want = rep.unpack(x).view(layout.B, S, layout.A, -1)
+    assert torch.equal(got, want)

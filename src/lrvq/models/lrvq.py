@@ -16,6 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from lrvq.diffusion import MaskAndReplaceDiffusion
+from lrvq.memory import retain_freed_memory
 from lrvq.models.blocks import AgentLayout
 from lrvq.models.prior import CodeDenoiser
 from lrvq.models.vqvae import VQVAE
@@ -114,9 +115,16 @@ class LRVQ(nn.Module):
         if isinstance(generator, SceneRNG):  # each scene's rows draw from that scene's generator
             generator = scene_rows(generator, rep, S)
         folded = self.denoiser.fold_context(h_p.index_select(0, source[::S]))
+        retain_freed_memory()  # the chain allocates and frees the same large activations each step
         x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
-        for t, t_prev in zip(ts[:-1], ts[1:]):
-            logits = self.denoiser.forward_samples(x, t, folded, rep)
+        for i, (t, t_prev) in enumerate(zip(ts[:-1], ts[1:])):
+            if i == 0:
+                # every guess starts all-[MASK], so the S guesses of an agent get the same
+                # logits: one denoiser row per agent (same order: agent-major), repeated S times
+                one, _ = layout.repeat(1, agent_major=True)
+                logits = self.denoiser.forward_samples(x[::S], t, folded, one).repeat_interleave(S, dim=0)
+            else:
+                logits = self.denoiser.forward_samples(x, t, folded, rep)
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
         codes = rep.unpack(x).view(B, S, A, -1)
         return codes, e_c, h, layout
