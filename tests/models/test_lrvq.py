@@ -206,3 +206,18 @@ def test_first_reverse_step_runs_one_denoiser_row_per_agent():
             x = model.diffusion.reverse_step(forward(x, t, folded, rep), x, t, t_prev, generator=gen)
     want = rep.unpack(x).view(layout.B, S, layout.A, -1)
     assert torch.equal(got, want)
+
+
+def test_denoiser_calls_split_over_guesses_give_the_same_chain():
+    """A token budget below one call's rows splits the guesses into parts (every agent's s
+    guesses per part); each row's logits, and so the chain, stay the same."""
+    model, batch = _model().eval(), _batch()
+    whole = model.sample_codes(batch.past, batch.agent_mask, 7, 3, torch.Generator().manual_seed(1))[0]
+    agents = int(batch.agent_mask.sum())
+    model.chunk_tokens = 3 * agents * T  # parts of 3, 3 and 1 guesses
+    from lrvq.models.blocks import AgentLayout
+
+    parts = model._guess_parts(AgentLayout(batch.agent_mask), 7, None)
+    assert [len(rows) for rows, _ in parts] == [3 * agents, 3 * agents, agents]
+    split = model.sample_codes(batch.past, batch.agent_mask, 7, 3, torch.Generator().manual_seed(1))[0]
+    assert torch.equal(whole, split)

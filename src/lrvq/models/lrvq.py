@@ -37,6 +37,7 @@ class LRVQ(nn.Module):
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
+        self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -116,6 +117,7 @@ class LRVQ(nn.Module):
             generator = scene_rows(generator, rep, S)
         folded = self.denoiser.fold_context(h_p.index_select(0, source[::S]))
         retain_freed_memory()  # the chain allocates and frees the same large activations each step
+        parts = self._guess_parts(layout, S, rep)
         x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
         for i, (t, t_prev) in enumerate(zip(ts[:-1], ts[1:])):
             if i == 0:
@@ -124,10 +126,37 @@ class LRVQ(nn.Module):
                 one, _ = layout.repeat(1, agent_major=True)
                 logits = self.denoiser.forward_samples(x[::S], t, folded, one).repeat_interleave(S, dim=0)
             else:
-                logits = self.denoiser.forward_samples(x, t, folded, rep)
+                logits = self._denoise(x, t, folded, parts)
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
         codes = rep.unpack(x).view(B, S, A, -1)
         return codes, e_c, h, layout
+
+    def _guess_parts(self, layout: AgentLayout, S: int, rep: AgentLayout) -> list[tuple[Tensor | None, AgentLayout]]:
+        """How to split one denoiser call over the agent-major rows of S guesses per agent:
+        ``[(rows, part_layout), ...]``, parts of s guesses of every agent, so that no call exceeds
+        ``chunk_tokens`` token rows. A scene of many agents (NFL: 23) with 200 guesses makes
+        activations of 100+ MB, which glibc maps and unmaps on every call (see lrvq.memory);
+        each part is a valid sample layout, so every row's logits are the same as in one call."""
+        T = self.vqvae.future_len
+        s = max(1, min(S, self.chunk_tokens // max(1, layout.N * T)))
+        if s == S:
+            return [(None, rep)]
+        base = torch.arange(layout.N, device=layout.device)[:, None] * S
+        parts = []
+        for start in range(0, S, s):
+            stop = min(S, start + s)
+            rows = (base + torch.arange(start, stop, device=layout.device)).reshape(-1)
+            parts.append((rows, layout.repeat(stop - start, agent_major=True)[0]))
+        return parts
+
+    def _denoise(self, x: Tensor, t: int, folded, parts: list[tuple[Tensor | None, AgentLayout]]) -> Tensor:
+        """Logits of every guess row, one denoiser call per part of :meth:`_guess_parts`."""
+        if parts[0][0] is None:
+            return self.denoiser.forward_samples(x, t, folded, parts[0][1])
+        logits = torch.empty(*x.shape, self.denoiser.num_codes, device=x.device)
+        for rows, part in parts:
+            logits[rows] = self.denoiser.forward_samples(x[rows], t, folded, part)
+        return logits
 
     @torch.no_grad()
     def forecast(
