@@ -93,6 +93,11 @@ class PriorConfig:
     k: int = 20  # K predictions kept
     select: str = "kmeans"  # kmeans | uniform | none
     sample_steps: int = 100  # reverse steps used at sampling (<= steps)
+    # the optimiser's lr schedule and weight averaging for stage 2 (as train.schedule, .warmup,
+    # .ema for stage 1; "schedule" above is the diffusion's noise schedule)
+    lr_schedule: str = "multistep"  # multistep (train.lr_milestones x train.lr_gamma) | cosine
+    warmup: float = 0.0  # fraction of optimiser steps with a linear lr warm-up (cosine)
+    ema: float = 0.0  # EMA decay of the weights for validation and the best checkpoint (0: off)
 
 
 @dataclass
@@ -308,7 +313,8 @@ RANGES: dict[str, tuple] = {
     "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
     "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.val_every": _at_least(1),
     "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _one_of("kmeans", "uniform", "none"),
-    "prior.sample_steps": _at_least(1),
+    "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
+    "prior.warmup": _FRACTION, "prior.ema": _FRACTION,
 }
 
 

@@ -48,3 +48,24 @@ def test_forecaster_holds_the_frozen_stage1_weights(runs):
     assert any(not torch.equal(init[k], trained[k]) for k in init)
     # the architecture comes from the stage-1 checkpoint
     assert meta["config"]["model"] == vq_meta["config"]["model"]
+
+
+def test_prior_recipe_keys_reach_the_loop_and_ema_weights_are_saved(runs, tmp_path):
+    """prior.lr_schedule / warmup / ema drive stage 2's optimiser as train.* do stage 1's; the
+    EMA weights are saved beside the live ones (and the frozen VQ-VAE is averaged unchanged)."""
+    from lrvq.training.loop import train
+
+    root, _, _, val = runs
+    cfg = tiny_config("prior.epochs=2", "prior.lr_schedule=cosine", "prior.warmup=0.1", "prior.ema=0.9")
+    stage = PriorStage(cfg, INFO, root / "vqvae" / "best.safetensors")
+    s = stage.settings()
+    assert (s.schedule, s.warmup, s.ema) == ("cosine", 0.1, 0.9)
+    train(stage, s, val, val, tmp_path, progress_bar=False)
+    tensors, _ = read_checkpoint(tmp_path / "last.safetensors")
+    ema = {k[4:]: v for k, v in tensors.items() if k.startswith("ema.")}
+    live = {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}
+    assert ema.keys() == live.keys()
+    assert any(not torch.equal(ema[k], live[k]) for k in ema if k.startswith("denoiser."))
+    assert all(torch.equal(ema[k], live[k]) for k in ema if k.startswith("vqvae."))
+    model, _ = load_forecaster(tmp_path / "best.safetensors")  # loads as any forecaster
+    assert not model.training
