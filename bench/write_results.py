@@ -98,10 +98,40 @@ def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
     return lines
 
 
-def dataset_section(title: str, key: str, spec_name: str, note: str, subset: bool = False) -> list[str]:
-    """``subset``: the model was scored on the first scenes of the test split only, so the
-    baselines come from the same scenes (``subset_*`` files, ``--limit``)."""
+def best_coherent(rows: list[tuple[str, dict]], h: str) -> tuple[str, dict] | None:
+    """The scene-coherent lrvq row with the lowest joint ADE at horizon ``h``."""
+    coh = [(label, r) for label, r in rows if label.startswith("lrvq") and coherent(r)
+           and r["horizons"][h].get("joint_ade") is not None]
+    return min(coh, key=lambda lr: lr[1]["horizons"][h]["joint_ade"]) if coh else None
+
+
+def joint_verdict(rows: list[tuple[str, dict]], sampled_cv: dict | None) -> str:
+    """One generated sentence per horizon: does lrvq's best coherent row beat sampled constant
+    velocity on joint ADE and joint FDE (the scene-level target of the joint-metrics issue)?"""
+    if sampled_cv is None:
+        return ""
+    parts = []
+    for h in sorted(sampled_cv["horizons"], key=float):
+        best = best_coherent(rows, h)
+        if best is None:
+            continue
+        label, r = best
+        ours, cv = r["horizons"][h], sampled_cv["horizons"][h]
+        wins = [m for m in ("joint_ade", "joint_fde") if ours[m] < cv[m]]
+        verdict = ("beats it on both" if len(wins) == 2 else "does NOT beat it on "
+                   + " or ".join(m.replace("joint_", "joint ").upper().replace("JOINT", "joint")
+                                 for m in ("joint_ade", "joint_fde") if m not in wins))
+        parts.append(f"{h} s: {label.replace('lrvq, ', '')} {cells(ours, JOINT)} vs {cells(cv, JOINT)}, {verdict}")
+    return ("Best scene-coherent lrvq row against sampled constant velocity, joint minADE/minFDE: "
+            + "; ".join(parts) + ".") if parts else ""
+
+
+def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str]:
+    """A model scored on the first scenes of the test split only (``extra.limit``) is compared
+    with baselines from the same scenes (``subset_*`` files, ``--limit``)."""
     rows = []
+    first = load(f"{key}_lrvq_kmeans")
+    subset = bool(first and first["extra"].get("limit"))
     base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
     for label, name in (("lrvq, 200 -> 20 k-means (per agent)", f"{key}_lrvq_kmeans"),
                         ("lrvq, 200 -> 20 scene k-means", f"{key}_lrvq_kmeans-scene"),
@@ -123,6 +153,15 @@ def dataset_section(title: str, key: str, spec_name: str, note: str, subset: boo
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
         lines += ["", NOT_COHERENT]
+    horizons = sorted(main["horizons"], key=float)
+    if len(horizons) > 1:  # the table above gives joint numbers at the last horizon only
+        lines += ["", "Joint (scene-level) minADE/minFDE at every horizon, scene-coherent rows:", "",
+                  "| method | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---" * (len(horizons) + 1) + "|"]
+        lines += [f"| {label} | " + " | ".join(cells(r["horizons"][h], JOINT, r) for h in horizons) + " |"
+                  for label, r in rows if coherent(r)]
+    verdict = joint_verdict(rows, dict(rows).get("sampled constant velocity (K=20)"))
+    if verdict:
+        lines += ["", verdict]
     rec, prior = main["extra"]["reconstruction"], main["extra"]["prior"]
     lines += ["", f"Stage 1 reconstruction on test: ADE {rec['recon_ade']:.3f} / FDE {rec['recon_fde']:.3f} {main['unit']}, "
               f"codebook perplexity {rec['perplexity']:.2f}, codewords used {rec['usage']:.0%}. Prior code accuracy: "
@@ -188,19 +227,35 @@ def ethucy_section() -> list[str]:
                     f"{cells(main['horizons'][h])} | {both(scene)} | {both(uni)} | {both(n20)} | "
                     f"{cells(cv['horizons'][h]) if cv else '-'} | {both(sc)} | "
                     f"*{MART_ETHUCY[s][0]:.2f}/{MART_ETHUCY[s][1]:.2f}* |")
+    verdicts = []
+    for s in ETHUCY:
+        main = load(f"ethucy-{s}_lrvq_kmeans")
+        full = load(f"baseline_ethucy-{s}_cv-sampled")
+        if main is None or full is None or main["extra"].get("limit"):
+            continue
+        scored = [(label, r) for label, r in ((f"lrvq, {m}", load(f"ethucy-{s}_lrvq_{m}"))
+                                              for m in ("kmeans-scene", "medoid-scene", "uniform", "n20")) if r]
+        v = joint_verdict(scored, full)
+        if v:
+            verdicts.append(f"{s}: " + v.split(": ", 1)[1])
     if not rows:
         return []
+    partial = any("(first " in r for r in rows)
+    scored = ("Test scenes are time windows in file order; on the larger test splits only the first scenes "
+              "are scored (column 2), and the baselines are computed on the same scenes." if partial else
+              "Every scene is scored on its whole test split.")
     lines = ["## ETH/UCY (leave one scene out, metres; not in the paper)", "",
              "One model per held-out scene, trained on the other scenes (Social-GAN split, windows with at "
-             "least 2 pedestrians). Test scenes are time windows in file order; on the larger test splits "
-             "only the first scenes are scored (column 2), and the baselines are computed on the same "
-             "scenes. minADE/minFDE at 4.8 s, K = 20, 10 reverse steps.", "",
+             f"least 2 pedestrians). {scored} minADE/minFDE at 4.8 s, K = 20, 10 reverse steps.", "",
              "| held-out scene | scored | lrvq 200 -> 20 k-means (per agent) | lrvq scene k-means | joint "
              "| lrvq 20 uniform of 200 | joint | lrvq N = K = 20 | joint "
              "| CV (1 sample) | sampled CV (K=20) | joint | *published: MART (full test)* |",
              "|---" * 13 + "|", *rows, "",
-             "Joint columns belong to the column on their left. " + NOT_COHERENT + " Scenes without a scene "
-             "k-means entry were scored before it existed.", ""]
+             "Joint columns belong to the column on their left. " + NOT_COHERENT
+             + (" Scenes without a scene k-means entry were scored before it existed." if partial else ""), ""]
+    if verdicts:
+        lines += ["Best scene-coherent lrvq row against sampled constant velocity, joint minADE/minFDE at 4.8 s "
+                  "(n20 = N = K = 20): " + " ".join(verdicts), ""]
     budgets = []
     for s in ETHUCY:
         t = load(f"ethucy-{s}_training")
@@ -212,11 +267,11 @@ def ethucy_section() -> list[str]:
     lines += ["Commands: training `lrvq fit --config configs/ethucy-fast.yaml data.dataset=ethucy:<scene> "
               "train.out_dir=runs/ethucy-<scene>`; shipping `lrvq export runs/ethucy-<scene>/prior "
               "src/lrvq/weights/ethucy-<scene>.safetensors` (float16 weights; the numbers above are from the shipped "
-              "file); scoring `lrvq evaluate --checkpoint ethucy-<scene> --steps 10 --limit L` with L = 70, 301, 25, 250, "
-              "220 for eth, hotel, univ, zara1, zara2 (`--select uniform` for the uniform column, `--samples 20 --select "
-              "none` for N = K); baselines `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20 --limit L`. "
-              "Rows with a scene k-means column were rescored on the whole split, every selection from one draw: "
-              "`python bench/rescore_all.py --datasets ethucy-<scene> --steps 10`.", ""]
+              "file); scoring on the whole split, every 200 -> 20 selection from one draw, then N = K and the "
+              "baselines: `python bench/rescore_all.py --datasets ethucy-<scene>` (the same as `lrvq evaluate "
+              "--checkpoint ethucy-<scene> --select kmeans,kmeans-scene,medoid-scene,uniform`, `--samples 20 "
+              "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
+              + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines
@@ -234,10 +289,10 @@ def main() -> None:
     out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
     out += dataset_section("NFL (metres)", "nfl", "nfl",
                            "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "
-                           "the 2017 season only, so the published numbers are a rough reference.", subset=True)
+                           "the 2017 season only, so the published numbers are a rough reference.")
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
-                           "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).", subset=True)
+                           "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
     out += ["Stage-1 and stage-2 learning curves of the NFL and nba-cle models "
             "(`lrvq plot --log nfl=runs/nfl-fast/vqvae/log.jsonl nba-cle=runs/nba-cle-fast/vqvae/log.jsonl "
             "--output docs/img/sports_stage1_curves.png`, and `prior` for stage 2):", "",
