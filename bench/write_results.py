@@ -22,6 +22,7 @@ RUNS = {  # results name -> (run folder, config)
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
        for s in ETHUCY},
+    "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
 }
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
