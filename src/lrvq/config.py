@@ -97,7 +97,9 @@ class PriorConfig:
     # .ema for stage 1; "schedule" above is the diffusion's noise schedule)
     lr_schedule: str = "multistep"  # multistep (train.lr_milestones x train.lr_gamma) | cosine
     warmup: float = 0.0  # fraction of optimiser steps with a linear lr warm-up (cosine)
-    ema: float = 0.0  # EMA decay of the weights for validation and the best checkpoint (0: off)
+    ema: float = 0.0  # EMA decay of the weights for validation and the best checkpoint (0: off);
+    # its time constant 1 / (1 - ema) optimiser steps must be far below the run's steps (the
+    # average starts from the initial weights: 0.999 over 870 steps keeps ~40% of them)
 
 
 @dataclass
