@@ -112,21 +112,11 @@ def denoiser_flops(checkpoint: str, steps: int) -> dict:
     return {"flops_per_agent_guess_step": counter.get_total_flops() / rep.N}
 
 
-def denoiser_flop(run: dict) -> float:
+def denoiser_flop(run: dict, per_guess_step: float) -> float:
     """Denoiser matmul FLOPs per agent of one run: S guesses x steps, except the first step, which
     runs one row per agent (every guess starts all-[MASK], see ``LRVQ.sample_codes``)."""
     S, steps = run["samples"], run["steps"]
-    return FLOPS[0] * (S * (steps - 1) + 1)
-
-
-def cpu_name() -> str:
-    try:
-        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or "unknown CPU"
-
-
-FLOPS: list[float] = []
+    return per_guess_step * (S * (steps - 1) + 1)
 
 
 def main() -> None:
@@ -150,6 +140,7 @@ def main() -> None:
         return
     sys.path.insert(0, str(ROOT / "src"))  # this checkout's lrvq, whatever is installed
     import lrvq
+    from lrvq.evaluation.report import machine
 
     steps = args.steps or [lrvq.load(args.checkpoint).model.sample_steps]
     with tempfile.TemporaryDirectory() as tmp:
@@ -184,7 +175,7 @@ def main() -> None:
                 print(side, [(r["samples"], r["steps"], round(r["seconds"] / r["agents"], 4), round(r["ade20"], 3))
                              for r in rows], flush=True)
     results = {
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads, {cpu_name()}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {args.threads} threads, {machine()['cpu']}",
         "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
         "compared_on": f"the previous commit's shipped {args.checkpoint} weights (both samplers)",
         "baseline_commit": args.baseline, "repeats": args.repeats,
@@ -193,7 +184,6 @@ def main() -> None:
     }
     flops = denoiser_flops(args.checkpoint, steps[0])
     results.update(flops)
-    FLOPS.append(flops["flops_per_agent_guess_step"])
     for j, run in enumerate(runs):
         o = old_runs.index(previous(run))
         old = statistics.median(t[o] for t in times["previous"])
@@ -205,7 +195,7 @@ def main() -> None:
                "speedup": round(old / new, 2),
                "previous_ade20_fde20": [round(last["previous"][o][k], 3) for k in ("ade20", "fde20")],
                "new_ade20_fde20": [round(last["new"][j][k], 3) for k in ("ade20", "fde20")],
-               "new_denoiser_gflop_per_s": round(denoiser_flop(run) * agents / new / 1e9, 1)}
+               "new_denoiser_gflop_per_s": round(denoiser_flop(run, flops["flops_per_agent_guess_step"]) * agents / new / 1e9, 1)}
         original = ORIGINAL_S_PER_AGENT.get((run["samples"], run["steps"]))
         if original:
             row["speedup_vs_original"] = round(original * agents / new, 1)
