@@ -3,7 +3,8 @@
 Table 1: static vs full-rank vs low-rank codebook (ADE/FDE of K=20 at the last horizon,
 200 -> 20 k-means), plus uniform selection for the low-rank model (k-means vs uniform).
 Table 2: rank r of the low-rank codebook (reconstruction ADE of stage 1, code accuracy of the
-prior, ADE/FDE). Every run is ``lrvq fit`` with overrides, so an interrupted table resumes
+prior three ways, ADE/FDE). Both tables add the joint (scene-level) ADE/FDE of scene k-means
+from the same draw as the per-agent k-means numbers. Every run is ``lrvq fit`` with overrides, so an interrupted table resumes
 where it stopped when rerun. Runs go in parallel, one thread each; two table commands may run
 at once (each run folder is locked), and Table 2 reuses Table 1's runs at the default rank.
 
@@ -63,9 +64,16 @@ def one(args, name: str, overrides: list[str], seed: int) -> dict:
         return _one(args, out, name, overrides, seed)
 
 
+SELECTS = "kmeans,kmeans-scene,uniform"  # one draw, three reductions: per agent, per scene, uniform
+
+
 def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
+    """Train and score one run (``lrvq fit``): per-agent k-means in results.json, and from the
+    same draw the scene-coherent scene k-means and uniform selections (with joint numbers) in
+    results_kmeans-scene.json and results_uniform.json. A run finished before the scene-level
+    selections existed gets them from one extra ``lrvq evaluate`` draw."""
     common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
-              "train.threads=1", *args.set, *overrides]
+              "train.threads=1", f"prior.select={SELECTS}", *args.set, *overrides]
     start = time.time()
     if args.collect_only and not (out / "results.json").exists():
         return None
@@ -74,17 +82,16 @@ def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
                  *(["--eval-limit", str(args.eval_limit)] if args.eval_limit else []), *common), out / "run.log")
     res = json.loads((out / "results.json").read_text())
     row = {"name": name, "seed": seed, "seconds": round(time.time() - start, 1), "results": res}
-    if args.table == 1 and name == "low_rank":
-        uni = out / "results_uniform.json"
-        if not uni.exists() and args.collect_only:
-            return row
-        if not uni.exists():
-            params = res["extra"]["params"]
-            run(lrvq("evaluate", "--checkpoint", str(out / "prior"), "--select", "uniform", "--steps", str(args.steps),
-                     "--samples", str(params["samples"]), "--k", str(res["k"]),
-                     "--seed", str(seed), "--no-progress", "--threads", "1", "--output", str(uni),
-                     *(["--limit", str(args.eval_limit)] if args.eval_limit else [])), out / "run.log")
-        row["uniform"] = json.loads(uni.read_text())
+    scene, uni = out / "results_kmeans-scene.json", out / "results_uniform.json"
+    if not (scene.exists() and uni.exists()) and not args.collect_only:
+        params = res["extra"]["params"]
+        run(lrvq("evaluate", "--checkpoint", str(out / "prior"), "--select", "kmeans-scene,uniform",
+                 "--steps", str(args.steps), "--samples", str(params["samples"]), "--k", str(res["k"]),
+                 "--seed", str(seed), "--no-progress", "--threads", "1", "--output", str(out / "results_{select}.json"),
+                 *(["--limit", str(args.eval_limit)] if args.eval_limit else [])), out / "run.log")
+    for key, path in (("scene", scene), ("uniform", uni)):
+        if path.exists():
+            row[key] = json.loads(path.read_text())
     return row
 
 
@@ -106,35 +113,42 @@ def table(args, rows: list[dict]) -> str:
         f"Dataset `{first['dataset']}`, test split ({'first ' + str(args.eval_limit) + ' scenes, ' if args.eval_limit else ''}"
         f"{first['num_agents']} agents), {len({r['seed'] for r in rows})} seeds (mean ± std), budget "
         f"{args.epochs} + {args.prior_epochs} epochs{' (' + ', '.join(args.set) + ')' if args.set else ''}, {args.steps} reverse steps, K = {first['k']} of "
-        f"N = {first['extra']['params']['samples']} ({first['extra']['params']['select']}). "
-        f"Per-agent minADE/minFDE at {h} s in {unit}.",
+        f"N = {first['extra']['params']['samples']}. ADE/FDE: per-agent minADE/minFDE of per-agent k-means "
+        f"(the paper's protocol); joint ADE/FDE: scene-level minimum (one sample index for every agent "
+        f"of a scene) of scene k-means (`kmeans-scene`) from the same draw; at {h} s in {unit}.",
         "",
     ]
     names = list(dict.fromkeys(r["name"] for r in rows))
+
+    def joint(rs: list[dict], key: str, metric: str) -> str:
+        return mean_std([r[key]["horizons"][h][metric] if key in r else None for r in rs])
+
     if args.table == 1:
-        lines += ["| codebook | ADE | FDE | joint ADE | recon ADE |", "|---|---|---|---|---|"]
+        lines += ["| codebook | ADE | FDE | joint ADE | joint FDE | recon ADE |", "|---|---|---|---|---|---|"]
     else:
-        lines += ["| rank | recon ADE | code acc. (from all-[MASK]) | code acc. (random step) | ADE | FDE |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["| rank | recon ADE | code acc. (sampled chain, the authors' way) | code acc. (from all-[MASK]) "
+                  "| code acc. (random step) | ADE | FDE | joint ADE | joint FDE |", "|---|---|---|---|---|---|---|---|---|"]
     for name in names:
         rs = [r for r in rows if r["name"] == name]
         get = lambda key: [r["results"]["horizons"][h][key] for r in rs]  # noqa: E731
         rec = [r["results"]["extra"]["reconstruction"]["recon_ade"] for r in rs]
+        js = f"{joint(rs, 'scene', 'joint_ade')} | {joint(rs, 'scene', 'joint_fde')}"
         if args.table == 1:
-            lines.append(f"| {name} | {mean_std(get('ade'))} | {mean_std(get('fde'))} | {mean_std(get('joint_ade'))} | {mean_std(rec)} |")
+            lines.append(f"| {name} | {mean_std(get('ade'))} | {mean_std(get('fde'))} | {js} | {mean_std(rec)} |")
         else:
             acc_m = [r["results"]["extra"]["prior"]["acc_masked"] for r in rs]
             acc = [r["results"]["extra"]["prior"]["acc"] for r in rs]
-            lines.append(f"| {name[4:]} | {mean_std(rec)} | {mean_std(acc_m)} | {mean_std(acc)} | {mean_std(get('ade'))} | {mean_std(get('fde'))} |")
+            acc_c = [r["results"]["extra"]["prior"].get("acc_chain") for r in rs]
+            lines.append(f"| {name[4:]} | {mean_std(rec)} | {mean_std(acc_c)} | {mean_std(acc_m)} | {mean_std(acc)} | {mean_std(get('ade'))} | {mean_std(get('fde'))} | {js} |")
     if args.table == 1:
-        uni = [r for r in rows if "uniform" in r]
+        uni = [r for r in rows if r["name"] == "low_rank" and "uniform" in r]
         if uni:
-            u_ade = [r["uniform"]["horizons"][h]["ade"] for r in uni]
-            u_fde = [r["uniform"]["horizons"][h]["fde"] for r in uni]
-            lines.append(f"| low_rank, uniform {first['k']} of {first['extra']['params']['samples']} | {mean_std(u_ade)} | {mean_std(u_fde)} | "
-                         f"{mean_std([r['uniform']['horizons'][h]['joint_ade'] for r in uni])} | |")
-    if args.table == 1 and any(r["results"]["horizons"][h]["joint_ade"] is None for r in rows):
-        lines += ["", "Joint ADE `-`: per-agent k-means samples are not scene-coherent, so there is no joint number."]
+            u = lambda metric: mean_std([r["uniform"]["horizons"][h][metric] for r in uni])  # noqa: E731
+            lines.append(f"| low_rank, uniform {first['k']} of {first['extra']['params']['samples']} | {u('ade')} | {u('fde')} | "
+                         f"{u('joint_ade')} | {u('joint_fde')} | |")
+    if any("scene" not in r for r in rows):
+        lines += ["", "Joint `-`: a run without its scene k-means results (per-agent k-means samples are not "
+                  "scene-coherent, so they have no joint number)."]
     argv = [a for a in sys.argv[1:] if a != "--collect-only"]
     lines += ["", "Command: `python bench/ablation.py " + " ".join(argv) + "`"]
     return "\n".join(lines) + "\n"

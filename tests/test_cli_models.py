@@ -213,12 +213,16 @@ def test_fit_end_to_end_and_resume(env, capsys):
         section, name = key.split(".")
         nested.setdefault(section, {})[name] = yaml.safe_load(value)
     nested["data"] = {"dataset": f"csv:{csv}"}
-    nested["prior"].update(samples=6, k=3, select="uniform")
+    nested["prior"].update(samples=6, k=3, select="uniform,kmeans")  # two selections of one draw
     (root / "fit.yaml").write_text(yaml.safe_dump(nested))
     out = root / "fit"
     assert _main("fit", "--config", root / "fit.yaml", "--out", out, "--eval-limit", 2, "--steps", 2, "--no-progress") == 0
     r = json.loads((out / "results.json").read_text())
     assert r["num_scenes"] == 2 and r["k"] == 3 and r["extra"]["params"]["steps"] == 2
+    per_agent = json.loads((out / "results_kmeans.json").read_text())  # the second selection
+    assert r["extra"]["params"]["select"] == "uniform" and per_agent["extra"]["params"]["select"] == "kmeans"
+    assert r["horizons"][max(r["horizons"])]["joint_ade"] is not None  # uniform is scene-coherent
+    assert per_agent["horizons"][max(r["horizons"])]["joint_ade"] is None  # per-agent k-means is not
     assert (out / "vqvae" / "best.safetensors").is_file() and (out / "prior" / "best.safetensors").is_file()
     capsys.readouterr()
     stamp = os.stat(out / "prior" / "last.safetensors").st_mtime_ns

@@ -19,7 +19,8 @@ from lrvq.config import RANGES, Config, ConfigError
     ("model.heads=3", r"model\.d_model \(64\) must be a multiple of model\.heads \(3\)"),
     ("model.scale=0", r"model\.scale must be > 0"),
     ("prior.k=500", r"prior\.k \(500\) must be <= prior\.samples"),
-    ("prior.select=best", r"prior\.select must be one of kmeans, uniform, none"),
+    ("prior.select=best", r"prior\.select must be one of kmeans, kmeans-scene, medoid-scene, uniform, none"),
+    ("prior.select=none,kmeans", r"prior\.select must be one of .* without none"),
     ("train.device=gpu", r"train\.device must be cpu, cuda"),
     ("train.out_dir=5", r"train\.out_dir expects a string"),
 ])
@@ -44,3 +45,12 @@ def test_every_range_names_a_real_field():
 def test_unknown_key_is_a_config_error_not_a_key_error():
     with pytest.raises(ConfigError, match="unknown config key 'train.nope'"):
         Config.load(None, ["train.nope=1"])
+
+
+def test_select_names_match_the_sampler():
+    """config names the selections without importing torch; they must be the sampler's."""
+    from lrvq.config import _SELECT_NAMES
+    from lrvq.sampling import SCENE_COHERENT
+
+    assert set(_SELECT_NAMES) == set(SCENE_COHERENT)
+    assert Config.load(None, ["prior.select=kmeans,kmeans-scene"]).prior.select == "kmeans,kmeans-scene"

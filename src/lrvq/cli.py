@@ -398,9 +398,14 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
         select=p.select, steps=args.steps or min(p.sample_steps, p.steps), limit=args.eval_limit, seed=cfg.train.seed,
         device=cfg.train.device, progress=progress,
     )
-    print(results.table())
-    print(results.summary)
-    print(f"results written to {results.to_json(out / 'results.json')}")
+    # prior.select may name several selections of one draw: the first goes to results.json,
+    # each other one to results_<select>.json
+    runs = results if isinstance(results, list) else [results]
+    for i, r in enumerate(runs):
+        print(r.table())
+        name = "results.json" if i == 0 else f"results_{r.extra['params']['select']}.json"
+        print(f"results written to {r.to_json(out / name)}")
+    print(runs[0].summary)
     return 0
 
 

@@ -91,7 +91,7 @@ class PriorConfig:
     val_every: int = 5
     samples: int = 200  # N guesses per agent at evaluation
     k: int = 20  # K predictions kept
-    select: str = "kmeans"  # kmeans | uniform | none
+    select: str = "kmeans"  # kmeans | kmeans-scene | medoid-scene | uniform | none, or "kmeans,kmeans-scene"
     sample_steps: int = 100  # reverse steps used at sampling (<= steps)
     # the optimiser's lr schedule and weight averaging for stage 2 (as train.schedule, .warmup,
     # .ema for stage 1; "schedule" above is the diffusion's noise schedule)
@@ -285,6 +285,19 @@ def _one_of(*names: str) -> tuple:
     return (lambda v: v in names, "one of " + ", ".join(names))
 
 
+# the selection methods of lrvq.sampling.SCENE_COHERENT (kept here as names: config stays torch-free)
+_SELECT_NAMES = ("kmeans", "kmeans-scene", "medoid-scene", "uniform", "none")
+
+
+def _valid_selects(v: str) -> bool:
+    names = [n.strip() for n in v.split(",")]
+    return bool(names) and all(n in _SELECT_NAMES for n in names) and ("none" not in names or len(names) == 1)
+
+
+_SELECTS = (_valid_selects, "one of " + ", ".join(_SELECT_NAMES) + ", or a comma list of them without none "
+            "(several selections of one draw)")
+
+
 # Allowed values of every numeric (and enumerated) setting, checked when a config is built.
 # A new field gets its type checked from its annotation; add a line here for its range.
 RANGES: dict[str, tuple] = {
@@ -314,7 +327,7 @@ RANGES: dict[str, tuple] = {
     "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
     "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
     "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.val_every": _at_least(1),
-    "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _one_of("kmeans", "uniform", "none"),
+    "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _SELECTS,
     "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
     "prior.warmup": _FRACTION, "prior.ema": _FRACTION,
 }
