@@ -71,6 +71,7 @@ class TrainConfig:
     min_lr: float = 0.01  # cosine schedule: final lr as a fraction of lr
     ema: float = 0.0  # decay of an exponential moving average of the weights used for validation
     # and the best checkpoint (0: off; e.g. 0.999)
+    ema_warmup: bool = False  # EMA decay min(ema, (1 + n) / (10 + n)) after n steps: safe for short runs
 
 
 @dataclass
@@ -99,7 +100,8 @@ class PriorConfig:
     warmup: float = 0.0  # fraction of optimiser steps with a linear lr warm-up (cosine)
     ema: float = 0.0  # EMA decay of the weights for validation and the best checkpoint (0: off);
     # its time constant 1 / (1 - ema) optimiser steps must be far below the run's steps (the
-    # average starts from the initial weights: 0.999 over 870 steps keeps ~40% of them)
+    # average starts from the initial weights: 0.999 over 870 steps keeps ~40% of them), or
+    ema_warmup: bool = False  # ... the warm-up decay min(ema, (1 + n) / (10 + n)) (train.ema_warmup)
 
 
 @dataclass

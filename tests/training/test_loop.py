@@ -1,6 +1,7 @@
 """The shared training loop: logs, model selection, exact resume."""
 
 import json
+import warnings
 
 import pytest
 import torch
@@ -89,7 +90,7 @@ def test_cosine_schedule_warms_up_then_decays_to_the_floor():
     assert after[-1] == pytest.approx(0.01, abs=1e-3)
 
 
-RECIPE = ["train.schedule=cosine", "train.warmup=0.1", "train.ema=0.9",
+RECIPE = ["train.schedule=cosine", "train.warmup=0.1", "train.ema=0.9", "train.ema_warmup=true",
           "model.codebook_init=kmeans", "model.reseed_dead=true", "model.lambda_hold=0.2",
           "model.recon_loss=l2", "model.vq_warmup=0.2"]
 
@@ -127,3 +128,36 @@ def test_log_records_cpu_seconds(tmp_path):
     _run(tmp_path, epochs=1)
     record = json.loads((tmp_path / "log.jsonl").read_text())
     assert record["cpu_seconds"] > 0
+
+
+def test_ema_warmup_forgets_the_initial_weights_on_a_short_run():
+    """0.999 without warm-up keeps 0.999^100 = 90% of the first weights after 100 updates; the
+    warm-up decay min(0.999, (1 + n) / (10 + n)) averages over the recent ones."""
+    from torch.optim.swa_utils import AveragedModel
+
+    from lrvq.training.loop import ema_update_fn
+
+    ends = {}
+    for warmup in (False, True):
+        net = torch.nn.Linear(1, 1, bias=False)
+        torch.nn.init.zeros_(net.weight)
+        avg = AveragedModel(net, multi_avg_fn=ema_update_fn(0.999, warmup), use_buffers=True)
+        avg.update_parameters(net)  # the first update copies
+        with torch.no_grad():
+            net.weight.fill_(1.0)
+        for _ in range(100):
+            avg.update_parameters(net)
+        ends[warmup] = float(avg.module.weight.detach())
+    assert ends[False] == pytest.approx(1 - 0.999 ** 100, rel=1e-4)
+    assert ends[True] > 0.99
+
+
+def test_a_long_ema_time_constant_on_a_short_run_warns(tmp_path):
+    fit, val = split(scenes(40))
+    stage = VQVAEStage(tiny_config("train.epochs=1", "train.ema=0.999"), INFO)
+    with pytest.warns(UserWarning, match="EMA time constant"):
+        train(stage, stage.settings(), fit, val, tmp_path / "a", progress_bar=False)
+    stage = VQVAEStage(tiny_config("train.epochs=1", "train.ema=0.999", "train.ema_warmup=true"), INFO)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        train(stage, stage.settings(), fit, val, tmp_path / "b", progress_bar=False)

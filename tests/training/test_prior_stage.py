@@ -56,10 +56,11 @@ def test_prior_recipe_keys_reach_the_loop_and_ema_weights_are_saved(runs, tmp_pa
     from lrvq.training.loop import train
 
     root, _, _, val = runs
-    cfg = tiny_config("prior.epochs=2", "prior.lr_schedule=cosine", "prior.warmup=0.1", "prior.ema=0.9")
+    cfg = tiny_config("prior.epochs=2", "prior.lr_schedule=cosine", "prior.warmup=0.1", "prior.ema=0.9",
+                      "prior.ema_warmup=true")
     stage = PriorStage(cfg, INFO, root / "vqvae" / "best.safetensors")
     s = stage.settings()
-    assert (s.schedule, s.warmup, s.ema) == ("cosine", 0.1, 0.9)
+    assert (s.schedule, s.warmup, s.ema, s.ema_warmup) == ("cosine", 0.1, 0.9, True)
     train(stage, s, val, val, tmp_path, progress_bar=False)
     tensors, _ = read_checkpoint(tmp_path / "last.safetensors")
     ema = {k[4:]: v for k, v in tensors.items() if k.startswith("ema.")}

@@ -19,6 +19,7 @@ import math
 import os
 import random
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -65,6 +66,29 @@ class LoopSettings:
     warmup: float = 0.0  # fraction of steps with linear warm-up (cosine)
     min_lr: float = 0.01  # cosine floor, as a fraction of lr
     ema: float = 0.0  # EMA decay of the weights for validation and best checkpoint (0: off)
+    ema_warmup: bool = False  # decay min(ema, (1 + n) / (10 + n)) after n updates (short runs)
+
+
+def ema_update_fn(decay: float, warmup: bool = False):
+    """The ``multi_avg_fn`` of torch's ``AveragedModel``: an EMA with ``decay``, or with the
+    warm-up decay ``min(decay, (1 + n) / (10 + n))`` after ``n`` updates. Without warm-up the
+    average forgets its first weights with a time constant of 1 / (1 - decay) steps, so a run
+    shorter than a few of those validates and saves weights still close to initialisation; the
+    warm-up (TensorFlow's ``num_updates`` form) averages only over recent weights early on."""
+    if not warmup:
+        return get_ema_multi_avg_fn(decay)
+
+    @torch.no_grad()
+    def update(ema_params: list[torch.Tensor], params: list[torch.Tensor], num_averaged) -> None:
+        n = int(num_averaged)
+        d = min(decay, (1 + n) / (10 + n))
+        if torch.is_floating_point(ema_params[0]) or torch.is_complex(ema_params[0]):
+            torch._foreach_lerp_(ema_params, params, 1 - d)
+        else:  # integer buffers, as torch's own EMA function does
+            for e, q in zip(ema_params, params):
+                e.copy_(e * d + q * (1 - d))
+
+    return update
 
 
 class Stage(Protocol):
@@ -219,7 +243,8 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
         weight_decay=settings.weight_decay,
     )
     # EMA of the weights (torch's AveragedModel): validated and saved as the best checkpoint
-    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(settings.ema), use_buffers=True) if settings.ema else None
+    ema = (AveragedModel(model, multi_avg_fn=ema_update_fn(settings.ema, settings.ema_warmup), use_buffers=True)
+           if settings.ema else None)
     last_path, best_path = out_dir / "last.safetensors", out_dir / "best.safetensors"
     start_epoch, best, best_epoch, step = 0, math.inf, -1, 0
     if last_path.exists() and not resume:
@@ -232,7 +257,9 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
         set_rng_state(tensors, meta["rng"])
         if ema is not None:
             ema.module.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("ema.")})
-            ema.n_averaged.fill_(int(meta["train_state"]["step"]))
+            # updates so far (re-seeding adds some; runs saved before it was stored: the step)
+            n = tensors.get("ema_n_averaged")
+            ema.n_averaged.fill_(int(n) if n is not None else int(meta["train_state"]["step"]))
         state = meta["train_state"]
         start_epoch, best, best_epoch, step = state["epoch"], state["best"], state["best_epoch"], state["step"]
         if ddp.main:
@@ -245,6 +272,10 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
     sampler = DistributedSampler(range(len(fit_set)), ddp.world, ddp.rank, shuffle=True, seed=settings.seed) if ddp.enabled else None
     steps_per_epoch = math.ceil((len(fit_set) // ddp.world if ddp.enabled else len(fit_set)) / per_rank_batch)
     total_steps = max(1, settings.epochs * steps_per_epoch)
+    if settings.ema and not settings.ema_warmup and 1 / (1 - settings.ema) > total_steps / 3 and ddp.main and start_epoch == 0:
+        warnings.warn(f"{stage.name}: the EMA time constant 1 / (1 - {settings.ema}) = {1 / (1 - settings.ema):.0f} "
+                      f"steps is more than a third of the run's {total_steps} steps, so the averaged weights "
+                      "keep much of their initial values; set ema_warmup: true or a smaller ema", stacklevel=2)
     writer = _tensorboard(out_dir) if ddp.main else None
     log_path = out_dir / "log.jsonl"
     if ddp.main:
@@ -299,7 +330,8 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
                 best, best_epoch = val[stage.select_key], epoch + 1
                 save_checkpoint(best_path, scored, _meta(stage, epoch + 1, step, best, best_epoch, record))
         if ddp.main:
-            extra = None if ema is None else {f"ema.{k}": v for k, v in ema.module.state_dict().items()}
+            extra = None if ema is None else {**{f"ema.{k}": v for k, v in ema.module.state_dict().items()},
+                                              "ema_n_averaged": ema.n_averaged.detach().clone()}
             save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record), optimizer, extra)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")

@@ -43,7 +43,7 @@ class PriorStage:
             epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, betas=t.betas, weight_decay=t.weight_decay,
             lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=p.rotation_deg,
             val_every=p.val_every, seed=t.seed, threads=t.threads, device=t.device, grad_clip=t.grad_clip,
-            schedule=p.lr_schedule, warmup=p.warmup, min_lr=t.min_lr, ema=p.ema,
+            schedule=p.lr_schedule, warmup=p.warmup, min_lr=t.min_lr, ema=p.ema, ema_warmup=p.ema_warmup,
         )
 
     def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float):
