@@ -18,7 +18,7 @@ ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-cpu", "configs/sdd-cpu.yaml"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
-    "nfl": ("runs/nfl-fast", "configs/nfl-fast.yaml"),
+    "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml prior.ema=0 (stage 2: lrvq train prior --vqvae runs/nfl-cpu/vqvae/best.safetensors)"),
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
        for s in ETHUCY},
