@@ -18,7 +18,7 @@ ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-cpu", "configs/sdd-cpu.yaml"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
-    "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml prior.ema=0 (stage 2: lrvq train prior --vqvae runs/nfl-cpu/vqvae/best.safetensors)"),
+    "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml"),  # stage 1 of runs/nfl-cpu, stage 2 with prior.ema=0
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
        for s in ETHUCY},
@@ -295,7 +295,7 @@ def main() -> None:
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
     out += ["Stage-1 and stage-2 learning curves of the NFL and nba-cle models "
-            "(`lrvq plot --log nfl=runs/nfl-fast/vqvae/log.jsonl nba-cle=runs/nba-cle-fast/vqvae/log.jsonl "
+            "(`lrvq plot --log nfl=runs/nfl-cpu/vqvae/log.jsonl nba-cle=runs/nba-cle-fast/vqvae/log.jsonl "
             "--output docs/img/sports_stage1_curves.png`, and `prior` for stage 2):", "",
             "![sports stage 1](img/sports_stage1_curves.png)", "![sports stage 2](img/sports_stage2_curves.png)", ""]
     out += ethucy_section()

@@ -3,7 +3,10 @@
 # trained with batches of 16 plays (2x nfl-fast's optimiser steps per epoch) for 2x its epochs,
 # warm-up + cosine lr, an EMA of the weights, k-means codebook initialisation and dead-codeword
 # re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss, VQ-weight
-# ramp); stage 2 with cosine lr + EMA. About 30 + 8 CPU-minutes.
+# ramp); stage 2 with cosine lr and no EMA. About 25 + 6 CPU-minutes. The shipped `nfl` model.
+# Stage 2 has about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
+# weights still ~40% at their initialisation and lost on validation (docs/RECIPE_STUDY.md); for an
+# EMA on so short a run, use prior.ema_warmup: true.
 data:
   dataset: nfl
 model:
@@ -33,6 +36,6 @@ prior:
   lr: 0.001
   lr_schedule: cosine
   warmup: 0.02
-  ema: 0.999
+  ema: 0.0
   val_every: 3
   sample_steps: 5
