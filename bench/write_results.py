@@ -171,9 +171,13 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
                  if "acc_chain" in prior else "") + ".", ""]
     t = load(f"{key}_training")
     if t:
+        def spent(stage: dict) -> str:  # CPU time where the log records it (wall time is inflated by other jobs)
+            cpu = f"{stage['cpu_seconds'] / 60:.1f} CPU-min, " if "cpu_seconds" in stage else ""
+            return f"{cpu}{stage['train_seconds'] / 60:.1f} min of training loop"
+
         lines.append(f"Budget: `{t['config']}`; stage 1 {t['vqvae']['epochs']} epochs "
-                     f"({t['vqvae']['train_seconds'] / 60:.1f} min of training loop, best epoch {t['vqvae']['best_epoch']}), "
-                     f"stage 2 {t['prior']['epochs']} epochs ({t['prior']['train_seconds'] / 60:.1f} min, best epoch "
+                     f"({spent(t['vqvae'])}, best epoch {t['vqvae']['best_epoch']}), "
+                     f"stage 2 {t['prior']['epochs']} epochs ({spent(t['prior'])}, best epoch "
                      f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs sharing the 2 cores (so wall times are inflated).")
         lines.append("")
     limit = f" --limit {main['extra']['limit']}" if main["extra"].get("limit") else ""
@@ -294,9 +298,17 @@ def main() -> None:
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
-    out += ["Stage-1 and stage-2 learning curves of the NFL and nba-cle models "
-            "(`lrvq plot --log nfl=runs/nfl-cpu/vqvae/log.jsonl nba-cle=runs/nba-cle-fast/vqvae/log.jsonl "
-            "--output docs/img/sports_stage1_curves.png`, and `prior` for stage 2):", "",
+    out += ["Learning curves of the shipped NFL model (`configs/nfl-cpu.yaml`; `lrvq plot --log "
+            "\"nfl-cpu stage 1=runs/nfl-cpu/vqvae/log.jsonl\" --output docs/img/nfl_stage1_curves.png`), and of its "
+            "stage 2 with and without the EMA of the weights (`lrvq plot --log \"stage 2, EMA 0.999 (not "
+            "shipped)=runs/nfl-cpu/prior/log.jsonl\" \"stage 2, no EMA (shipped)=runs/nfl-cpu-noema/prior/log.jsonl\" "
+            "--output docs/img/nfl_stage2_curves.png`): with 870 optimiser steps, an average with a 1,000-step time "
+            "constant is validated while still near its initial weights (docs/RECIPE_STUDY.md).", "",
+            "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)", "",
+            "Learning curves of the nba-cle model and of the previous NFL model (`configs/nba-cle-fast.yaml`, "
+            "`configs/nfl-fast.yaml`; made by `lrvq plot --log nfl=runs/nfl-fast/vqvae/log.jsonl "
+            "nba-cle=runs/nba-cle-fast/vqvae/log.jsonl --output docs/img/sports_stage1_curves.png`, and `prior` for "
+            "stage 2, in an earlier release):", "",
             "![sports stage 1](img/sports_stage1_curves.png)", "![sports stage 2](img/sports_stage2_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
