@@ -92,7 +92,15 @@ def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
     for key, path in (("scene", scene), ("uniform", uni)):
         if path.exists():
             row[key] = json.loads(path.read_text())
+    row["train_cpu_seconds"] = sum(_cpu_seconds(out / stage / "log.jsonl") for stage in ("vqvae", "prior"))
     return row
+
+
+def _cpu_seconds(log: Path) -> float:
+    """CPU seconds of a run's training epochs (``cpu_seconds`` in each line of its log)."""
+    if not log.exists():
+        return 0.0
+    return sum(json.loads(line).get("cpu_seconds", 0.0) for line in log.read_text().splitlines() if line.strip())
 
 
 def mean_std(xs: list[float | None]) -> str:
@@ -149,9 +157,26 @@ def table(args, rows: list[dict]) -> str:
     if any("scene" not in r for r in rows):
         lines += ["", "Joint `-`: a run without its scene k-means results (per-agent k-means samples are not "
                   "scene-coherent, so they have no joint number)."]
-    argv = [a for a in sys.argv[1:] if a != "--collect-only"]
-    lines += ["", "Command: `python bench/ablation.py " + " ".join(argv) + "`"]
+    train_min = sum(r.get("train_cpu_seconds", 0.0) for r in rows) / 60
+    score_min = sum(r["results"]["extra"]["seconds"] for r in rows) / 60
+    lines += ["", f"Compute: {len(rows)} runs, {train_min:.0f} CPU-minutes of training (both stages, one thread "
+              f"each) and {score_min:.0f} minutes of scoring (the 200-guess draws; wall time, one thread)."]
+    lines += ["", "Command: `python bench/ablation.py " + " ".join(_command_args(sys.argv[1:])) + "`"]
     return "\n".join(lines) + "\n"
+
+
+def _command_args(argv: list[str]) -> list[str]:
+    """The command line to quote: without --collect-only, and without --out / --markdown (where
+    files go, not what is computed)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ("--out", "--markdown"):
+            skip = True
+        elif a != "--collect-only" and not a.startswith(("--out=", "--markdown=")):
+            out.append(a)
+    return out
 
 
 def main() -> None:
@@ -166,11 +191,13 @@ def main() -> None:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="config overrides for every run (e.g. train.batch_size=16)")
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--out", default=None, help="runs folder (default: runs/ablation/<config name>)")
+    p.add_argument("--name", default=None,
+                   help="name of this table's runs (default: the config's name; e.g. sdd-fast-nodc for a --set variant)")
+    p.add_argument("--out", default=None, help="runs folder (default: runs/ablation/<name>)")
     p.add_argument("--collect-only", action="store_true", help="only tabulate the runs that have finished")
-    p.add_argument("--markdown", default=None, help="table file (default: docs/ablation_<config>_table<N>.md)")
+    p.add_argument("--markdown", default=None, help="table file (default: docs/ablation_<name>_table<N>.md)")
     args = p.parse_args()
-    stem = Path(args.config).stem
+    stem = args.name or Path(args.config).stem
     args.out = args.out or f"runs/ablation/{stem}"
     args.markdown = args.markdown or f"docs/ablation_{stem}_table{args.table}.md"
     jobs = [(name, ov, seed) for seed in args.seeds for name, ov in VARIANTS[args.table].items()]
