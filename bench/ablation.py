@@ -57,6 +57,8 @@ def one(args, name: str, overrides: list[str], seed: int) -> dict:
     """One run folder; a lock file lets Table 1 and Table 2 commands run at once and share
     the default-rank runs (the second waits, then reads the first's results)."""
     out = Path(args.out) / f"{folder(args, overrides)}-s{seed}"
+    if args.collect_only and not (out / "results.json").exists():
+        return None  # not finished (and no folder is made for it)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / ".lock", "w") as lock:
         if not args.collect_only:
