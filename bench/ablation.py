@@ -162,7 +162,8 @@ def table(args, rows: list[dict]) -> str:
     train_min = sum(r.get("train_cpu_seconds", 0.0) for r in rows) / 60
     score_min = sum(r["results"]["extra"]["seconds"] for r in rows) / 60
     lines += ["", f"Compute: {len(rows)} runs, {train_min:.0f} CPU-minutes of training (both stages, one thread "
-              f"each) and {score_min:.0f} minutes of scoring (the 200-guess draws; wall time, one thread)."]
+              f"each) and {score_min:.0f} minutes of scoring (the 200-guess draws; wall time on one thread, longer where "
+              "a run shared its core)."]
     lines += ["", "Command: `python bench/ablation.py " + " ".join(_command_args(sys.argv[1:])) + "`"]
     return "\n".join(lines) + "\n"
 
