@@ -77,8 +77,6 @@ def _one(args, out: Path, name: str, overrides: list[str], seed: int) -> dict:
     common = [f"train.seed={seed}", f"train.epochs={args.epochs}", f"prior.epochs={args.prior_epochs}",
               "train.threads=1", f"prior.select={SELECTS}", *args.set, *overrides]
     start = time.time()
-    if args.collect_only and not (out / "results.json").exists():
-        return None
     if not (out / "results.json").exists():
         run(lrvq("fit", "--config", args.config, "--out", str(out), "--no-progress", "--steps", str(args.steps),
                  *(["--eval-limit", str(args.eval_limit)] if args.eval_limit else []), *common), out / "run.log")
