@@ -157,3 +157,20 @@ def test_agent_major_repeat_groups_samples_and_sorts_scenes_by_agent_count():
     with torch.no_grad():
         sliced = rep.unpack(block(rep.pack(yr), rep))  # per agent-count slices
     assert torch.allclose(got, expected, atol=1e-5) and torch.allclose(sliced, expected, atol=1e-5)
+
+
+def test_lone_agents_attention_folds_into_one_linear():
+    """An agent alone in its scene gets out(value(x)); without gradients it is computed as one
+    folded Linear, which must equal the two projections."""
+    torch.manual_seed(0)
+    block = SocialTemporalBlock(16, 4, 32).eval()
+    mask = torch.tensor([[1, 0], [1, 0], [0, 1]], dtype=torch.bool)  # every agent alone
+    x = torch.randn(3, 2, 6, 16)
+    expected = block(x, mask)  # grad enabled: value then output projection
+    with torch.no_grad():
+        got = block(x, mask)
+    assert torch.allclose(got[mask], expected[mask], atol=1e-5)
+    att = block.social
+    w, b = att._value_out()
+    v = torch.nn.functional.linear(x[mask], att.qkv.weight[32:], att.qkv.bias[32:])
+    assert torch.allclose(torch.nn.functional.linear(x[mask], w, b), att.out(v), atol=1e-5)

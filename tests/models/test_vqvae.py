@@ -97,6 +97,26 @@ def test_decode_with_sample_dimension_matches_per_sample():
     assert torch.allclose(y[:, 0][~mask], past[:, :, -1:][~mask].expand(-1, T, 2))
 
 
+@pytest.mark.parametrize("decoder_context", [True, False])
+def test_sampling_decode_equals_the_training_form(decoder_context):
+    """Without gradients, S samples decode agent-major (social attention per agent-count slice,
+    a lone agent's attention as one folded Linear, the context folded once per agent): the same
+    futures as the gathered form used with gradients, and as decoding each sample alone."""
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(decoder_context=decoder_context), TP, T, scale=10.0).eval()
+    past, future, mask = _data()  # scenes of 2, 1 and 3 agents
+    h = model.encode_context(past, mask)
+    e = model.codebook(h, mask, 1.0)
+    codes = torch.randint(0, 8, (3, 6, 3, T))
+    reference = model.decode_codes(codes, e, h, past, mask)  # grad enabled: gathered form
+    with torch.no_grad():
+        fast = model.decode_codes(codes, e, h, past, mask)
+        alone = model.decode_codes(codes[:, 2], e, h, past, mask)
+    assert torch.allclose(fast, reference, atol=1e-5)
+    assert torch.allclose(fast[:, 2], alone, atol=1e-5)
+    assert not torch.allclose(fast[:, 0][mask], fast[:, 1][mask])  # the samples differ
+
+
 def test_encode_codes_matches_forward():
     torch.manual_seed(0)
     model = VQVAE(_cfg(), TP, T, scale=10.0).eval()

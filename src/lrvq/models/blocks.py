@@ -271,17 +271,23 @@ class MultiHeadAttention(nn.Module):
         at each (sample, step), with no padding, mask or scatter."""
         L, d = x.shape[1], self.d
         H, hd = self.heads, self.head_dim
-        w, b = self.qkv.weight, self.qkv.bias
         outs = []
         for start, stop, count in blocks:
             xs = x[start:stop]
-            if count == 1:  # lone agents: their value vector
-                outs.append(F.linear(xs, w[2 * d :], b[2 * d :]))
+            if count == 1:  # lone agents: their value vector, through the output projection
+                outs.append(F.linear(xs, *self._value_out()))
                 continue
             scenes = (stop - start) // (count * samples)
             qkv = self.qkv(xs).view(scenes, count, samples * L, 3, H, hd)
-            outs.append(_attend_across(qkv).reshape(stop - start, L, d))
-        return self.out(outs[0] if len(outs) == 1 else torch.cat(outs))
+            outs.append(self.out(_attend_across(qkv).reshape(stop - start, L, d)))
+        return outs[0] if len(outs) == 1 else torch.cat(outs)
+
+    def _value_out(self) -> tuple[Tensor, Tensor]:
+        """Weight and bias of ``out(value(x))`` as one Linear (the attention output of an agent
+        alone in its scene): ``Wo (Wv x + bv) + bo = (Wo Wv) x + (Wo bv + bo)``."""
+        d = self.d
+        wv, bv = self.qkv.weight[2 * d :], self.qkv.bias[2 * d :]
+        return self.out.weight @ wv, torch.addmv(self.out.bias, self.out.weight, bv)
 
     def forward_social(self, x: Tensor, layout: AgentLayout) -> Tensor:
         """Attention across the agents of a scene at each step; x packed (N, L, d).
@@ -296,6 +302,8 @@ class MultiHeadAttention(nn.Module):
         so = layout._social()
         w, b = self.qkv.weight, self.qkv.bias
         if not so["scenes"]:  # every agent is alone in its scene: only its value is needed
+            if not torch.is_grad_enabled():
+                return F.linear(x, *self._value_out())
             return self.out(F.linear(x, w[2 * d :], b[2 * d :]))
         rows = so["rows"]
         if rows is None:

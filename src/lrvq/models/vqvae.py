@@ -164,12 +164,21 @@ class VQVAE(nn.Module):
         h_ctx_p: Tensor,
         layout: AgentLayout,
         memory_index: Tensor | None = None,
+        folded: list[tuple[Tensor, Tensor, Tensor]] | None = None,
     ) -> Tensor:
-        """(n, T, D_r) quantised latents -> (n, T, 2) normalised offsets from the last position."""
+        """(n, T, D_r) quantised latents -> (n, T, 2) normalised offsets from the last position.
+
+        ``folded``: per cross block, the context folded once per agent (``CrossAttentionBlock.fold``)
+        for rows grouped agent-major (the sampler's layout); else row i attends to
+        ``h_ctx_p[memory_index[i]]``."""
         x = self.dec_pos(self.dec_embed(z_q))
         for i, block in enumerate(self.dec_blocks):
             x = block(x, layout)
-            if self.dec_cross is not None:
+            if self.dec_cross is None:
+                continue
+            if folded is not None:
+                x = self.dec_cross[i](x, None, folded=folded[i])
+            else:
                 x = self.dec_cross[i](x, h_ctx_p, memory_index=memory_index)
         return self.dec_head(self.dec_norm(x))
 
@@ -221,16 +230,25 @@ class VQVAE(nn.Module):
         e_p = layout.pack(e_c)  # (N, C, D)
         h_p = layout.pack(h_ctx)
         last = layout.pack(past)[:, -1:, :]  # (N, 1, 2)
+        folded = None
         if S == 1:
             rep, src = layout, None
-        else:
+        elif torch.is_grad_enabled():
             rep, src = layout.repeat(S)
+        else:
+            # sampling: an agent's S samples as one block of rows (as in the prior's chain), so
+            # the social attention runs over real agents only and the context enters the
+            # cross-attention folded once per agent, not gathered per sample
+            rep, src = layout.repeat(S, agent_major=True)
+            if self.dec_cross is not None:
+                h_agents = h_p.index_select(0, src[::S])
+                folded = [cross.fold(h_agents) for cross in self.dec_cross]
         codes_p = rep.pack(codes.reshape(B * S, A, codes.shape[-1]))  # (M, T)
         C, D = e_p.shape[-2:]
         owner = torch.arange(layout.N, device=codes.device) if src is None else src
         rows = codes_p + (owner * C).unsqueeze(1)  # row of each code in the flat (N*C, D) table
         z_q = e_p.reshape(-1, D).index_select(0, rows.reshape(-1)).view(*codes_p.shape, D)
-        y = self._decode_packed(z_q, h_p, rep, memory_index=src) * self.scale
+        y = self._decode_packed(z_q, h_p, rep, memory_index=src, folded=folded) * self.scale
         y = y + (last if src is None else last.index_select(0, src))
         out = rep.unpack(y)  # (B*S, A, T, 2), zeros at padding
         # padded agents: their last observed position
