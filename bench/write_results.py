@@ -16,7 +16,7 @@ from pathlib import Path
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
-    "sdd": ("runs/sdd-cpu", "configs/sdd-cpu.yaml"),
+    "sdd": ("runs/sdd-cpu300", "configs/sdd-cpu.yaml train.epochs=300"),  # epochs 1-51 ran with train.epochs=400 (resumed)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml"),  # stage 1 of runs/nfl-cpu, stage 2 with prior.ema=0
     "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),

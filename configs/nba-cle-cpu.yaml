@@ -5,7 +5,7 @@
 # warm-up + cosine lr, an EMA of the weights (with warm-up: about 2,900 optimiser steps),
 # k-means codebook initialisation and dead-codeword re-seeding, and the authors' schedules
 # (lambda_xi held at 0 for 30%, L2 loss, VQ-weight ramp); stage 2 with cosine lr and no EMA
-# (as configs/nfl-cpu.yaml). About 40 + 30 CPU-minutes.
+# (as configs/nfl-cpu.yaml). About 21 + 6 CPU-minutes (2,640 + 660 optimiser steps).
 data:
   dataset: nba-cle
 model:
