@@ -19,7 +19,7 @@ RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-cpu300", "configs/sdd-cpu.yaml train.epochs=300"),  # epochs 1-51 ran with train.epochs=400 (resumed)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml"),  # stage 1 of runs/nfl-cpu, stage 2 with prior.ema=0
-    "nba-cle": ("runs/nba-cle-fast", "configs/nba-cle-fast.yaml"),
+    "nba-cle": ("runs/nba-cle-cpu", "configs/nba-cle-cpu.yaml"),
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
        for s in ETHUCY},
     "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
@@ -305,11 +305,10 @@ def main() -> None:
             "--output docs/img/nfl_stage2_curves.png`): with 870 optimiser steps, an average with a 1,000-step time "
             "constant is validated while still near its initial weights (docs/RECIPE_STUDY.md).", "",
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)", "",
-            "Learning curves of the nba-cle model and of the previous NFL model (`configs/nba-cle-fast.yaml`, "
-            "`configs/nfl-fast.yaml`; made by `lrvq plot --log nfl=runs/nfl-fast/vqvae/log.jsonl "
-            "nba-cle=runs/nba-cle-fast/vqvae/log.jsonl --output docs/img/sports_stage1_curves.png`, and `prior` for "
-            "stage 2, in an earlier release):", "",
-            "![sports stage 1](img/sports_stage1_curves.png)", "![sports stage 2](img/sports_stage2_curves.png)", ""]
+            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`; `lrvq plot --log "
+            "\"nba-cle-cpu stage 1=runs/nba-cle-cpu/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`, "
+            "and its `prior` log for stage 2):", "",
+            "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
