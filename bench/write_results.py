@@ -23,6 +23,8 @@ RUNS = {  # results name -> (run folder, config)
     **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
        for s in ETHUCY},
     "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
+    "ethucy-zara1": ("runs/ethucy-zara1-cpu",
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
 }
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
@@ -277,6 +279,10 @@ def ethucy_section() -> list[str]:
               "--checkpoint ethucy-<scene> --select kmeans,kmeans-scene,medoid-scene,uniform`, `--samples 20 "
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
+    cpu = [f"{s}: `lrvq fit --config {RUNS[f'ethucy-{s}'][1]} train.out_dir={RUNS[f'ethucy-{s}'][0]}`"
+           for s in ETHUCY if RUNS[f"ethucy-{s}"][1].startswith("configs/ethucy-cpu.yaml")]
+    if cpu:
+        lines += ["Retrained with the CPU recipe instead: " + "; ".join(cpu) + ".", ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines
