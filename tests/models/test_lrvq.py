@@ -221,3 +221,30 @@ def test_denoiser_calls_split_over_guesses_give_the_same_chain():
     assert [len(rows) for rows, _ in parts] == [3 * agents, 3 * agents, agents]
     split = model.sample_codes(batch.past, batch.agent_mask, 7, 3, torch.Generator().manual_seed(1))[0]
     assert torch.equal(whole, split)
+
+
+@pytest.mark.parametrize("select", ["kmeans", "kmeans-scene", "none"])
+def test_scene_groups_on_worker_threads_give_the_same_forecasts(select):
+    """With per-scene generators the groups run side by side on single-threaded workers: the
+    forecasts are bit for bit those of the plain loop on one thread (a 2-thread loop differs by
+    float rounding, which can flip a sampled code, so it is not compared), and the caller's
+    thread count is left as it was."""
+    from lrvq.rng import SceneRNG
+
+    model = _model().eval()
+    model.chunk_agent_samples = 4  # several groups
+    batch = _batch(6)
+    before = torch.get_num_threads()
+    outs = []
+    try:
+        for threads, parallel in ((1, False), (2, True)):
+            torch.set_num_threads(threads)
+            model.parallel_groups = parallel
+            rng = SceneRNG.from_keys(1, range(batch.num_scenes))
+            outs.append(model.forecast(batch.past, batch.agent_mask, k=2, num_samples=5, select=select, steps=2,
+                                       generator=rng))
+            assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(before)
+    assert torch.equal(outs[0], outs[1])
+    assert (outs[1][batch.agent_mask].abs().sum((-1, -2, -3)) > 0).all()

@@ -20,6 +20,7 @@ from lrvq.memory import retain_freed_memory
 from lrvq.models.blocks import AgentLayout
 from lrvq.models.prior import CodeDenoiser
 from lrvq.models.vqvae import VQVAE
+from lrvq.parallel import map_on_threads
 from lrvq.rng import SceneRNG
 
 
@@ -38,6 +39,7 @@ class LRVQ(nn.Module):
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
+        self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -210,23 +212,31 @@ class LRVQ(nn.Module):
         n = k if selects == ("none",) else num_samples
         outs = {m: past.new_zeros(*agent_mask.shape, k, self.vqvae.future_len, 2) for m in selects}
         budget = self.chunk_agent_samples if past.device.type == "cpu" else 1 << 20
-        for idx in scene_chunks(agent_mask, n, budget):
-            # trim the padding slots after the chunk's last real agent (not the agent count: a
+
+        def forecast_group(idx: Tensor):
+            # trim the padding slots after the group's last real agent (not the agent count: a
             # mask need not be packed first, e.g. [1, 0, 1])
             slots = agent_mask[idx].any(0).nonzero()
             if not len(slots):  # no real agent in these scenes: nothing to forecast
-                continue
+                return idx, 0, {}
             a = int(slots.max()) + 1
             mask = agent_mask[idx, :a]
             gen = generator.subset(idx.tolist()) if isinstance(generator, SceneRNG) else generator
             guesses = self.sample(past[idx, :a], mask, n, steps=steps, generator=gen)
             if selects == ("none",):
-                outs["none"][idx, :a] = guesses
-                continue
+                return idx, a, {"none": guesses}
             streams = selection_streams(gen, past.device)
-            for method in selects:
-                pred = reduce_samples(guesses, k, method, generator=streams(method, mask), agent_mask=mask)
-                outs[method][idx, :a] = torch.where(mask[:, :, None, None, None], pred, torch.zeros((), dtype=pred.dtype))
+            return idx, a, {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask)
+                            for m in selects}
+
+        groups = scene_chunks(agent_mask, n, budget)
+        # groups with their own per-scene generators share nothing: run them side by side on
+        # single-threaded workers (lrvq.parallel); a plain generator is consumed in group order
+        parallel = self.parallel_groups and isinstance(generator, SceneRNG) and past.device.type == "cpu"
+        for idx, a, preds in map_on_threads(forecast_group, groups, None if parallel else 1):
+            mask = agent_mask[idx, :a, None, None, None]
+            for method, pred in preds.items():
+                outs[method][idx, :a] = torch.where(mask, pred, torch.zeros((), dtype=pred.dtype))
         if not all(bool(torch.isfinite(out).all()) for out in outs.values()):
             raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
                              "or extreme coordinates, or the weights are damaged); nothing was written")
