@@ -25,6 +25,12 @@ RUNS = {  # results name -> (run folder, config)
     "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
+    "ethucy-hotel": ("runs/ethucy-hotel-cpu",
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2"),
+    "ethucy-univ": ("runs/ethucy-univ-cpu",
+                    "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true"),
+    "ethucy-zara2": ("runs/ethucy-zara2-cpu",
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.ema_warmup=true prior.ema_warmup=true"),
 }
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
@@ -271,18 +277,21 @@ def ethucy_section() -> list[str]:
                            f"({t['vqvae']['train_seconds'] / 60:.1f} + {t['prior']['train_seconds'] / 60:.1f} min)")
     if budgets:
         lines += ["Budgets (training loop, one CPU thread, other jobs sharing the cores): " + "; ".join(budgets) + ".", ""]
-    lines += ["Commands: training `lrvq fit --config configs/ethucy-fast.yaml data.dataset=ethucy:<scene> "
-              "train.out_dir=runs/ethucy-<scene>`; shipping `lrvq export runs/ethucy-<scene>/prior "
+    training = "; ".join(f"{s}: `lrvq fit --config {RUNS[f'ethucy-{s}'][1]} train.out_dir={RUNS[f'ethucy-{s}'][0]}`"
+                         for s in ETHUCY)
+    lines += [f"Commands: training {training}; shipping `lrvq export runs/ethucy-<scene>-cpu/prior "
               "src/lrvq/weights/ethucy-<scene>.safetensors` (float16 weights; the numbers above are from the shipped "
               "file); scoring on the whole split, every 200 -> 20 selection from one draw, then N = K and the "
               "baselines: `python bench/rescore_all.py --datasets ethucy-<scene>` (the same as `lrvq evaluate "
               "--checkpoint ethucy-<scene> --select kmeans,kmeans-scene,medoid-scene,uniform`, `--samples 20 "
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
-    cpu = [f"{s}: `lrvq fit --config {RUNS[f'ethucy-{s}'][1]} train.out_dir={RUNS[f'ethucy-{s}'][0]}`"
-           for s in ETHUCY if RUNS[f"ethucy-{s}"][1].startswith("configs/ethucy-cpu.yaml")]
-    if cpu:
-        lines += ["Retrained with the CPU recipe instead: " + "; ".join(cpu) + ".", ""]
+    if Path("docs/img/ethucy_stage1_curves.png").exists():
+        logs = " ".join(f'"{s}={RUNS[f"ethucy-{s}"][0]}/vqvae/log.jsonl"' for s in ETHUCY)
+        lines += ["Learning curves of the five shipped models, stage 1 and stage 2 (`lrvq plot --log " + logs
+                  + " --output docs/img/ethucy_stage1_curves.png`, and the `prior` logs for stage 2):", "",
+                  "![ETH/UCY stage 1](img/ethucy_stage1_curves.png)",
+                  "![ETH/UCY stage 2](img/ethucy_stage2_curves.png)", ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines

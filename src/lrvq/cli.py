@@ -148,7 +148,7 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=_positive_int, default=None,
                    help="scenes per batch (default: 256, 64 for a checkpoint)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=_positive_int, default=None, help="CPU threads (the sampler runs that many scene groups side by side, one thread each)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run_evaluate)
 
