@@ -10,7 +10,8 @@ baselines (constant velocity, sampled constant velocity). Files go to
 Resumable: a file that already covers its whole split (its num_agents is the split's) is
 skipped, so a killed run continues where it stopped; ``--force`` rescores anyway. ``--limit``
 is for checking the script only (files then go to ``--out-dir``, which must not be
-docs/results). Prints each job's time and the total.
+docs/results). Prints each job's time and the total, with a progress bar (agents/s, ETA) for
+each evaluation.
 
     OMP_NUM_THREADS=2 python bench/rescore_all.py [--datasets sdd nfl ...] [--threads 2]
     python bench/rescore_all.py --limit 2 --out-dir runs/rescore-check      # a quick check
@@ -62,7 +63,7 @@ def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed
     """Every missing lrvq file of one dataset: the N = 200 selections (from one draw where the
     package scores several selections at once) and N = K = 20."""
     model = lrvq.load(key)
-    common = dict(k=20, steps=steps, seed=seed, diagnostics=True, dataset=key, extra={"limit": limit})
+    common = dict(k=20, steps=steps, seed=seed, diagnostics=True, dataset=key, extra={"limit": limit}, progress=True)
     many = [s for s in names if s != "n20"]
     if many:
         for s, r in zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many, **common)):
@@ -98,11 +99,13 @@ def main() -> None:
         base_files = {m: out / f"baseline_{tag}_{m}.json" for m in BASELINES}
         todo = {s: f for s, f in lrvq_files.items() if args.force or not is_complete(f, agents, args.limit, True)}
         t0 = time.perf_counter()
+        print(f"{key}: scoring {agents} agents in {len(scenes)} scenes ({len(todo)} lrvq files to write)", flush=True)
         if todo:
             score_lrvq(key, scenes, todo, args.steps, args.seed, args.limit)
         for m, f in base_files.items():
             if args.force or not is_complete(f, agents, args.limit):
-                lrvq.evaluate(m, scenes, k=20, seed=args.seed, dataset=tag, extra={"limit": args.limit}).to_json(f)
+                lrvq.evaluate(m, scenes, k=20, seed=args.seed, dataset=tag, extra={"limit": args.limit},
+                              progress=True).to_json(f)
         done = "all complete, skipped" if not todo else f"{len(todo)} lrvq files"
         print(f"{key}: {agents} agents in {len(scenes)} scenes, {done}, {time.perf_counter() - t0:.1f} s",
               flush=True)
