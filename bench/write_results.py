@@ -20,8 +20,6 @@ RUNS = {  # results name -> (run folder, config)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml"),  # stage 1 of runs/nfl-cpu, stage 2 with prior.ema=0
     "nba-cle": ("runs/nba-cle-cpu", "configs/nba-cle-cpu.yaml"),
-    **{f"ethucy-{s}": (f"runs/ethucy-{s}", f"configs/ethucy-fast.yaml data.dataset=ethucy:{s}")
-       for s in ETHUCY},
     "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),

@@ -2,6 +2,7 @@
 
 import threading
 
+import pytest
 import torch
 
 from lrvq.parallel import map_on_threads
@@ -28,6 +29,7 @@ def test_results_in_order_on_single_threaded_workers_and_thread_count_restored()
 
 
 def test_an_error_in_a_worker_reaches_the_caller():
+    before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         def work(i):
@@ -35,11 +37,7 @@ def test_an_error_in_a_worker_reaches_the_caller():
                 raise ValueError("bad item 2")
             return i
 
-        try:
+        with pytest.raises(ValueError, match="bad item 2"):
             map_on_threads(work, range(4))
-        except ValueError as e:
-            assert "bad item 2" in str(e)
-        else:
-            raise AssertionError("the worker's error was lost")
     finally:
-        torch.set_num_threads(1)
+        torch.set_num_threads(before)
