@@ -60,6 +60,8 @@ class TrainConfig:
     lr_milestones: tuple[float, ...] = (0.5, 0.75, 0.9)  # fractions of training
     lr_gamma: float = 0.6
     rotation_deg: float = 180.0  # random scene rotation in [0, rotation_deg]
+    scale_range: tuple[float, float] = (1.0, 1.0)  # random scene stretch, log-uniform in [low, high]
+    # about the scene's centre (speeds and distances scale together; (1, 1): off)
     val_every: int = 5  # epochs between validations
     seed: int = 0
     threads: int = 2
@@ -89,6 +91,7 @@ class PriorConfig:
     batch_size: int = 256
     lr: float = 5e-4
     rotation_deg: float = 5.0
+    scale_range: tuple[float, float] = (1.0, 1.0)  # as train.scale_range, for stage 2
     val_every: int = 5
     samples: int = 200  # N guesses per agent at evaluation
     k: int = 20  # K predictions kept
@@ -206,6 +209,9 @@ class Config:
                               f"prior.heads ({self.prior.heads})")
         if len(self.train.betas) != 2:
             raise ConfigError(f"config key train.betas must be two numbers, got {self.train.betas!r}")
+        for key, rng in (("train.scale_range", self.train.scale_range), ("prior.scale_range", self.prior.scale_range)):
+            if len(rng) != 2 or rng[0] > rng[1]:
+                raise ConfigError(f"config key {key} must be two numbers [low, high] with low <= high, got {rng!r}")
         if self.prior.select != "none" and self.prior.k > self.prior.samples:
             raise ConfigError(f"config key prior.k ({self.prior.k}) must be <= prior.samples "
                               f"({self.prior.samples}) unless prior.select is none")
@@ -319,7 +325,7 @@ RANGES: dict[str, tuple] = {
     "train.epochs": _at_least(1), "train.batch_size": _at_least(1), "train.lr": _POSITIVE,
     "train.betas": _FRACTION, "train.weight_decay": _at_least(0),
     "train.lr_milestones": (lambda v: 0 <= v <= 1, "fractions in [0, 1]"), "train.lr_gamma": _POSITIVE,
-    "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.val_every": _at_least(1),
+    "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.scale_range": _POSITIVE, "train.val_every": _at_least(1),
     "train.seed": _SEED, "train.threads": _at_least(1), "train.grad_clip": _at_least(0),
     "train.device": (lambda v: v == "cpu" or v == "mps" or v == "cuda" or
                      (v.startswith("cuda:") and v[5:].isdigit()), "cpu, cuda, cuda:N or mps"),
@@ -328,7 +334,7 @@ RANGES: dict[str, tuple] = {
     "prior.aux_weight": _at_least(0), "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
     "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
     "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
-    "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.val_every": _at_least(1),
+    "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.scale_range": _POSITIVE, "prior.val_every": _at_least(1),
     "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _SELECTS,
     "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
     "prior.warmup": _FRACTION, "prior.ema": _FRACTION,

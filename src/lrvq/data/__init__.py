@@ -4,7 +4,7 @@
     train = load_dataset("sdd", "fit")      # train minus the seeded validation scenes
 """
 
-from .augment import bucketed_order, rotate_scenes
+from .augment import bucketed_order, rotate_scenes, scale_scenes
 from .batch import DatasetInfo, SceneBatch, SceneSet, limit_scenes, pack_scenes
 from .paths import DataError, resolve_data_dir
 from .readers import (
@@ -36,4 +36,5 @@ __all__ = [
     "pack_scenes",
     "resolve_data_dir",
     "rotate_scenes",
+    "scale_scenes",
 ]

@@ -1,7 +1,9 @@
 """Training-time augmentation and batching order.
 
 Rotation: a scene is turned as a whole about its centre, so relative geometry between agents
-(what the social attention sees) is kept. Bucketing: SDD scenes hold 1 to 21 agents; padding
+(what the social attention sees) is kept. Scaling: a scene is stretched about the same centre,
+so every speed and every distance in it scales by one factor (walking speeds differ between
+places: the ETH/UCY scenes' mean speeds range from 0.19 to 0.52 m per step). Bucketing: SDD scenes hold 1 to 21 agents; padding
 a random batch to its largest scene would waste most of the compute, so training batches
 group scenes of similar size.
 """
@@ -16,11 +18,14 @@ import torch
 from lrvq.data.batch import SceneBatch
 
 
-def rotate_scenes(batch: SceneBatch, max_degrees: float, generator: torch.Generator) -> SceneBatch:
-    """Rotate each scene by an angle drawn uniformly from [0, max_degrees] about its centre.
+def _centre(batch: SceneBatch) -> torch.Tensor:
+    """(B, 1, 1, 2): the mean last observed position of each scene's real agents."""
+    m = batch.agent_mask.unsqueeze(-1).float()  # (B,A,1)
+    return ((batch.past[:, :, -1] * m).sum(1) / m.sum(1).clamp_min(1))[:, None, None]
 
-    The centre is the mean last observed position of the scene's real agents.
-    """
+
+def rotate_scenes(batch: SceneBatch, max_degrees: float, generator: torch.Generator) -> SceneBatch:
+    """Rotate each scene by an angle drawn uniformly from [0, max_degrees] about its centre."""
     if max_degrees <= 0:
         return batch
     B = batch.num_scenes
@@ -28,14 +33,32 @@ def rotate_scenes(batch: SceneBatch, max_degrees: float, generator: torch.Genera
     cos, sin = angle.cos(), angle.sin()
     rot = torch.stack([torch.stack([cos, -sin], -1), torch.stack([sin, cos], -1)], -2)  # (B,2,2)
     rot = rot.to(batch.past.device)
-    m = batch.agent_mask.unsqueeze(-1).float()  # (B,A,1)
-    centre = (batch.past[:, :, -1] * m).sum(1) / m.sum(1).clamp_min(1)  # (B,2)
-    centre = centre[:, None, None]
+    centre = _centre(batch)
 
     def turn(x: torch.Tensor) -> torch.Tensor:
         return torch.einsum("bij,batj->bati", rot, x - centre) + centre
 
     return replace(batch, past=turn(batch.past), future=turn(batch.future))
+
+
+def scale_scenes(batch: SceneBatch, scale_range: tuple[float, float], generator: torch.Generator) -> SceneBatch:
+    """Stretch each scene about its centre by a factor drawn log-uniformly from ``scale_range``.
+
+    ``(1, 1)`` returns the batch unchanged and draws nothing from ``generator`` (so runs without
+    scaling keep their random stream).
+    """
+    low, high = scale_range
+    if low == high == 1.0:
+        return batch
+    u = torch.rand(batch.num_scenes, generator=generator)
+    factor = torch.exp(math.log(low) + u * (math.log(high) - math.log(low)))
+    factor = factor.to(batch.past.device)[:, None, None, None]
+    centre = _centre(batch)
+
+    def stretch(x: torch.Tensor) -> torch.Tensor:
+        return (x - centre) * factor + centre
+
+    return replace(batch, past=stretch(batch.past), future=stretch(batch.future))
 
 
 def bucketed_order(

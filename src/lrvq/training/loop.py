@@ -33,7 +33,7 @@ from torch.utils.data import DistributedSampler
 from tqdm.auto import tqdm
 
 from lrvq.config import check_device
-from lrvq.data.augment import bucketed_order, rotate_scenes
+from lrvq.data.augment import bucketed_order, rotate_scenes, scale_scenes
 from lrvq.files import lock_run_folder
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.training.checkpoint import (
@@ -57,6 +57,7 @@ class LoopSettings:
     lr_milestones: tuple[float, ...] = (0.5, 0.75, 0.9)
     lr_gamma: float = 0.6
     rotation_deg: float = 0.0
+    scale_range: tuple[float, float] = (1.0, 1.0)
     val_every: int = 5
     seed: int = 0
     threads: int = 2
@@ -298,7 +299,8 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             lr = lr_at(settings, epoch, step, total_steps)
             for g in optimizer.param_groups:
                 g["lr"] = lr
-            batch = rotate_scenes(fit_set.scenes.select(chunk), settings.rotation_deg, gen).to(ddp.device)
+            batch = rotate_scenes(fit_set.scenes.select(chunk), settings.rotation_deg, gen)
+            batch = scale_scenes(batch, settings.scale_range, gen).to(ddp.device)
             loss, logs = stage.train_loss(net, batch, progress=step / total_steps)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -41,7 +41,7 @@ class PriorStage:
         t, p = self.cfg.train, self.cfg.prior
         return LoopSettings(
             epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, betas=t.betas, weight_decay=t.weight_decay,
-            lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=p.rotation_deg,
+            lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=p.rotation_deg, scale_range=p.scale_range,
             val_every=p.val_every, seed=t.seed, threads=t.threads, device=t.device, grad_clip=t.grad_clip,
             schedule=p.lr_schedule, warmup=p.warmup, min_lr=t.min_lr, ema=p.ema, ema_warmup=p.ema_warmup,
         )

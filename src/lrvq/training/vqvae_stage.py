@@ -34,7 +34,7 @@ class VQVAEStage:
         t = self.cfg.train
         return LoopSettings(
             epochs=t.epochs, batch_size=t.batch_size, lr=t.lr, betas=t.betas, weight_decay=t.weight_decay,
-            lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=t.rotation_deg,
+            lr_milestones=t.lr_milestones, lr_gamma=t.lr_gamma, rotation_deg=t.rotation_deg, scale_range=t.scale_range,
             val_every=t.val_every, seed=t.seed, threads=t.threads, device=t.device, grad_clip=t.grad_clip,
             schedule=t.schedule, warmup=t.warmup, min_lr=t.min_lr, ema=t.ema, ema_warmup=t.ema_warmup,
         )
