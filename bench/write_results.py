@@ -18,7 +18,7 @@ ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-cpu300", "configs/sdd-cpu.yaml train.epochs=300"),  # epochs 1-51 ran with train.epochs=400 (resumed)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
-    "nfl": ("runs/nfl-cpu-noema", "configs/nfl-cpu.yaml"),  # stage 1 of runs/nfl-cpu, stage 2 with prior.ema=0
+    "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
     "nba-cle": ("runs/nba-cle-cpu", "configs/nba-cle-cpu.yaml"),
     "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -311,12 +311,15 @@ def main() -> None:
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
-    out += ["Learning curves of the shipped NFL model (`configs/nfl-cpu.yaml`; `lrvq plot --log "
-            "\"nfl-cpu stage 1=runs/nfl-cpu/vqvae/log.jsonl\" --output docs/img/nfl_stage1_curves.png`), and of its "
-            "stage 2 with and without the EMA of the weights (`lrvq plot --log \"stage 2, EMA 0.999 (not "
-            "shipped)=runs/nfl-cpu/prior/log.jsonl\" \"stage 2, no EMA (shipped)=runs/nfl-cpu-noema/prior/log.jsonl\" "
-            "--output docs/img/nfl_stage2_curves.png`): with 870 optimiser steps, an average with a 1,000-step time "
-            "constant is validated while still near its initial weights (docs/RECIPE_STUDY.md).", "",
+    out += ["Learning curves of the shipped NFL model (`configs/nfl-cpu.yaml`, 240 epochs of stage 1) and of the "
+            "80-epoch run before it (`lrvq plot --log \"80 epochs (previous nfl)=runs/nfl-cpu/vqvae/log.jsonl\" "
+            "\"240 epochs (shipped nfl)=runs/nfl-cpu240/vqvae/log.jsonl\" --output docs/img/nfl_stage1_curves.png`), "
+            "and of stage 2 on each (`lrvq plot --log \"on 80-epoch stage 1, EMA 0.999 (not shipped)=runs/nfl-cpu/prior/"
+            "log.jsonl\" \"on 80-epoch stage 1, no EMA (previous nfl)=runs/nfl-cpu-noema/prior/log.jsonl\" \"on 240-epoch "
+            "stage 1, no EMA (shipped nfl)=runs/nfl-cpu240/prior/log.jsonl\" --output docs/img/nfl_stage2_curves.png`): "
+            "with 870 optimiser steps, an average with a 1,000-step time constant is validated while still near its "
+            "initial weights (docs/RECIPE_STUDY.md). The stage-2 losses of the two stage-1 runs are over different "
+            "codes and do not compare.", "",
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)", "",
             "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`; `lrvq plot --log "
             "\"nba-cle-cpu stage 1=runs/nba-cle-cpu/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`, "

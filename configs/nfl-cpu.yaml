@@ -1,9 +1,12 @@
 # NFL with the CPU recipe of configs/sdd-cpu.yaml (chosen by the SDD recipe study on its
 # validation split, docs/RECIPE_STUDY.md): the authors' model of nfl-fast.yaml (rank 4),
-# trained with batches of 16 plays (2x nfl-fast's optimiser steps per epoch) for 2x its epochs,
+# trained with batches of 16 plays (2x nfl-fast's optimiser steps per epoch) for 6x its epochs,
 # warm-up + cosine lr, an EMA of the weights, k-means codebook initialisation and dead-codeword
 # re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss, VQ-weight
-# ramp); stage 2 with cosine lr and no EMA. About 25 + 6 CPU-minutes. The shipped `nfl` model.
+# ramp); stage 2 with cosine lr and no EMA. The shipped `nfl` model: 240 epochs of stage 1
+# (88 CPU-minutes measured, partly on a shared machine; 80 epochs took 25 and validated
+# 0.64 m reconstruction against 0.42, 1.29/2.32 m ADE20/FDE20 at 3.2 s against 1.11/1.99) + 30 of
+# stage 2 (6.6 CPU-minutes).
 # Stage 2 has about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
 # weights still ~40% at their initialisation and lost on validation (docs/RECIPE_STUDY.md); for an
 # EMA on so short a run, use prior.ema_warmup: true.
@@ -19,7 +22,7 @@ model:
   recon_loss: l2
   vq_warmup: 0.05
 train:
-  epochs: 80
+  epochs: 240
   batch_size: 16
   lr: 0.001
   schedule: cosine
@@ -28,7 +31,7 @@ train:
   rotation_deg: 180.0
   val_every: 4
   threads: 1
-  out_dir: runs/nfl-cpu
+  out_dir: runs/nfl-cpu240
 prior:
   layers: 1
   epochs: 30
