@@ -3,9 +3,9 @@
 Rotation: a scene is turned as a whole about its centre, so relative geometry between agents
 (what the social attention sees) is kept. Scaling: a scene is stretched about the same centre,
 so every speed and every distance in it scales by one factor (walking speeds differ between
-places: the ETH/UCY scenes' mean speeds range from 0.19 to 0.52 m per step). Bucketing: SDD scenes hold 1 to 21 agents; padding
-a random batch to its largest scene would waste most of the compute, so training batches
-group scenes of similar size.
+places: the ETH/UCY test scenes' mean speeds range from 0.19 to 0.52 m per step). Bucketing:
+SDD scenes hold 1 to 21 agents; padding a random batch to its largest scene would waste most
+of the compute, so training batches group scenes of similar size.
 """
 
 from __future__ import annotations
