@@ -20,7 +20,8 @@ RUNS = {  # results name -> (run folder, config)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
     "nba-cle": ("runs/nba-cle-cpu", "configs/nba-cle-cpu.yaml"),
-    "ethucy-eth": ("runs/ethucy-eth-cpu", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth"),
+    "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
+                   "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-hotel": ("runs/ethucy-hotel-cpu",
