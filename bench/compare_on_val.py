@@ -5,6 +5,8 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
 
     python bench/compare_on_val.py sdd runs/sdd-cpu/prior/best.safetensors --steps 10 20 \\
         --out docs/results/sdd_candidates_val.json
+    python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors \\
+        --val-by video --scenes 100000      # two runs trained with data.val_by=video
 """
 
 from __future__ import annotations
@@ -31,11 +33,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, nargs="+", default=[10, 20])
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--select", default="kmeans")
+    ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
+                    help="validation carved by whole scenes or (sdd) whole videos; compare only "
+                         "models trained on the matching fit split")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    val = lrvq.load_dataset(args.dataset, "val")
+    val = lrvq.load_dataset(args.dataset, "val", val_by=args.val_by)
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name in args.models:
@@ -47,7 +52,7 @@ def main() -> None:
             rows.append({"model": name, "steps": steps, "seconds": round(time.time() - t, 1),
                          "results": r.to_dict()})
     if args.out:
-        args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "scenes": len(val),
+        args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
                                         "samples": args.samples, "select": args.select, "rows": rows}, indent=1) + "\n")
 
 

@@ -224,15 +224,16 @@ class Forecaster:
 
 
 def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fraction: float = 0.1,
-                 split_seed: int = 0, **reader_options: Any) -> SceneSet:
+                 split_seed: int = 0, val_by: str = "scene", **reader_options: Any) -> SceneSet:
     """One split of a dataset as a SceneSet (:func:`lrvq.data.load_dataset`).
 
     ``spec``: ``sdd``, ``nfl``, ``nba``, ``nba-cle``, ``ethucy:<scene>`` or ``csv:<path>``;
     ``split``: ``train``, ``val``, ``fit`` (train minus val, cut by ``val_fraction`` and
-    ``split_seed``) or ``test``; ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``.
+    ``split_seed``, by whole scenes or, ``val_by="video"`` (SDD), whole videos) or ``test``;
+    ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``.
     """
     return lrvq_data.load_dataset(spec, split, data_dir=data_dir, val_fraction=val_fraction,
-                                  split_seed=split_seed, **reader_options)
+                                  split_seed=split_seed, val_by=val_by, **reader_options)
 
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu") -> Forecaster:

@@ -72,6 +72,9 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
                         help="fraction of train scenes held out as val (default: 0.1)")
     parser.add_argument("--split-seed", type=int, default=0,
                         help="seed of the train/val split (default: 0)")
+    parser.add_argument("--val-by", default="scene", choices=("scene", "video"),
+                        help="carve val by whole scenes or, for sdd, whole videos (default: scene; "
+                             "a checkpoint's own setting wins)")
     parser.add_argument("--allow-other-dataset", action="store_true",
                         help="score a checkpoint on a dataset of another family or unit (a warning, not an error)")
 
@@ -80,7 +83,7 @@ def _load(args: argparse.Namespace, split: str):
     from lrvq.data import load_dataset
 
     return load_dataset(args.dataset, split, data_dir=args.data_dir,
-                        val_fraction=args.val_fraction, split_seed=args.split_seed)
+                        val_fraction=args.val_fraction, split_seed=args.split_seed, val_by=args.val_by)
 
 
 def _positive_int(text: str) -> int:
@@ -198,7 +201,7 @@ def _evaluate_baseline(args: argparse.Namespace):
     return lrvq.evaluate(
         args.method, sceneset, args.k, seed=args.seed, fit=fit, dataset=args.dataset,
         batch_size=args.batch_size or 256, device=args.device, progress=not args.no_progress,
-        extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed},
+        extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed, "val_by": args.val_by},
     )
 
 
@@ -247,6 +250,7 @@ def _build_data(p: argparse.ArgumentParser) -> None:
                       help="data folder (default: $LRVQ_DATA or ../shared/data)")
     info.add_argument("--val-fraction", type=float, default=0.1)
     info.add_argument("--split-seed", type=int, default=0)
+    info.add_argument("--val-by", default="scene", choices=("scene", "video"))
     info.set_defaults(func=_run_data_info)
 
 
@@ -299,7 +303,7 @@ def _fit_val(cfg):
     from lrvq.data import load_dataset
 
     d = cfg.data
-    kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed)
+    kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed, val_by=d.val_by)
     return load_dataset(d.dataset, "fit", **kw), load_dataset(d.dataset, "val", **kw)
 
 

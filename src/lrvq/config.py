@@ -25,6 +25,7 @@ class DataConfig:
     data_dir: str | None = None  # None: $LRVQ_DATA or ../shared/data
     val_fraction: float = 0.1  # fraction of training scenes held out for model selection
     split_seed: int = 0
+    val_by: str = "scene"  # carve val by whole scenes, or "video" (SDD: held-out videos, as test)
 
 
 @dataclass
@@ -310,7 +311,7 @@ _SELECTS = (_valid_selects, "one of " + ", ".join(_SELECT_NAMES) + ", or a comma
 # A new field gets its type checked from its annotation; add a line here for its range.
 RANGES: dict[str, tuple] = {
     "data.val_fraction": _FRACTION,
-    "data.split_seed": _SEED,
+    "data.split_seed": _SEED, "data.val_by": _one_of("scene", "video"),
     "data.dataset": (lambda v: bool(v.strip()), "a dataset spec"),
     "model.d_model": _at_least(1), "model.heads": _at_least(1), "model.mlp_dim": _at_least(1),
     "model.dropout": _FRACTION, "model.layers": _at_least(1),

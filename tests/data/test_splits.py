@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from lrvq.data import DataError, load_dataset
-from lrvq.data.splits import carve_val
+from lrvq.data.splits import carve_val, carve_val_by_group
 
 
 def test_carve_is_deterministic_disjoint_and_complete():
@@ -49,3 +49,47 @@ def test_fit_and_val_partition_train_by_whole_scenes(tmp_path, write_sdd):
 def test_unknown_split(tmp_path):
     with pytest.raises(DataError, match="unknown split"):
         load_dataset("sdd", "dev", data_dir=tmp_path)
+
+
+def test_carve_by_group_keeps_whole_groups_and_is_deterministic():
+    groups = np.repeat(np.arange(12), np.arange(1, 13))  # 12 groups of 1..12 scenes (78 scenes)
+    fit, val = carve_val_by_group(groups, 0.2, 0)
+    assert np.array_equal(np.sort(np.concatenate([fit, val])), np.arange(len(groups)))
+    assert not set(groups[fit]) & set(groups[val])  # no group on both sides
+    assert len(val) >= round(0.2 * len(groups))  # whole groups until the target is reached
+    smallest_over = len(val) - np.bincount(groups[val]).max()  # one group fewer falls short
+    assert smallest_over < round(0.2 * len(groups))
+    fit2, val2 = carve_val_by_group(groups, 0.2, 0)
+    assert np.array_equal(val, val2)
+    assert any(not np.array_equal(carve_val_by_group(groups, 0.2, s)[1], val) for s in (1, 2, 3))
+
+
+def test_carve_by_group_edge_cases():
+    assert len(carve_val_by_group(np.array([0, 0, 1, 1]), 0.0)[1]) == 0
+    assert len(carve_val_by_group(np.array([0, 0, 0]), 0.5)[1]) == 0  # one group: never all of it
+    fit, val = carve_val_by_group(np.array([0, 1, 1, 1]), 0.9, 0)  # never every group
+    assert len(fit) > 0 and len(val) > 0
+    with pytest.raises(DataError):
+        carve_val_by_group(np.array([0, 1]), 1.0)
+
+
+def test_val_by_video_holds_out_whole_sdd_videos(tmp_path, write_sdd):
+    # the synthetic videos differ by agent count (vid_k has k + 1 agents per scene), so the
+    # agents per scene say which video a scene came from
+    write_sdd(tmp_path, "train", n_scenes=30)
+    train = load_dataset("sdd", "train", data_dir=tmp_path)
+    fit = load_dataset("sdd", "fit", data_dir=tmp_path, val_fraction=0.3, val_by="video")
+    val = load_dataset("sdd", "val", data_dir=tmp_path, val_fraction=0.3, val_by="video")
+    videos = lambda s: set(s.scenes.agent_mask.sum(1).tolist())  # noqa: E731
+    assert len(videos(val)) == 1 and not videos(fit) & videos(val)
+    assert len(fit) + len(val) == len(train) and len(val) == 10
+    assert _scene_keys(fit) | _scene_keys(val) == _scene_keys(train)
+    by_scene = load_dataset("sdd", "val", data_dir=tmp_path, val_fraction=0.3)
+    assert len(videos(by_scene)) > 1  # the default still carves scenes from every video
+
+
+def test_val_by_video_is_refused_where_scenes_have_no_video(tmp_path):
+    with pytest.raises(DataError, match="val_by='video' needs"):
+        load_dataset("nfl", "val", data_dir=tmp_path, val_by="video")
+    with pytest.raises(DataError, match="unknown val_by"):
+        load_dataset("sdd", "val", data_dir=tmp_path, val_by="game")

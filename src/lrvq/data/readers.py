@@ -21,7 +21,7 @@ from . import ethucy, sdd, sports, tracks_csv
 from .batch import DatasetInfo, SceneSet, pack_scenes
 from .cache import cached_arrays
 from .paths import DataError, resolve_data_dir
-from .splits import carve_val, check_split
+from .splits import carve_val, carve_val_by_group, check_split, check_val_by
 
 KNOWN_SPECS = (
     "sdd", "ethucy:<" + "|".join(ethucy.SCENES) + ">", "nfl", "nba", "nba-cle", "csv:<path>"
@@ -137,9 +137,13 @@ def load_dataset(
     data_dir: str | None = None,
     val_fraction: float = 0.1,
     split_seed: int = 0,
+    val_by: str = "scene",
     **reader_options: Any,
 ) -> SceneSet:
     """Load one split ("train", "val", "fit" = train minus val, or "test") as a SceneSet.
+
+    ``val_by``: carve "val" from "train" by whole scenes (default) or, for SDD, by whole videos
+    (``"video"``: validation then holds videos training never saw, as test does).
 
     ETH/UCY: "val" is the provided val/ folder; "train" and "fit" are both the train/ folder.
     CSV: there is no published split, so "train" and "test" are all windows, and "val"/"fit"
@@ -147,6 +151,7 @@ def load_dataset(
     fall on both sides: use it for smoke tests, not for model selection).
     """
     check_split(split)
+    check_val_by(val_by)
     kind, arg = _parse(spec)
     opts = _options(kind, reader_options)
     info = dataset_info(spec, **reader_options)
@@ -156,9 +161,16 @@ def load_dataset(
         source, carve = "all", split in ("fit", "val")
     else:
         source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
-    scenes = SceneSet(_pack(_arrays(kind, arg, source, data_dir, opts), info), split)
+    if val_by == "video" and kind != "sdd":
+        raise DataError(f"val_by='video' needs a dataset whose scenes record their video (sdd), "
+                        f"not {spec!r}; use val_by='scene'")
+    arrays = _arrays(kind, arg, source, data_dir, opts)
+    scenes = SceneSet(_pack(arrays, info), split)
     if carve:
-        fit, val = carve_val(len(scenes), val_fraction, split_seed)
+        if val_by == "video":
+            fit, val = carve_val_by_group(arrays["video"], val_fraction, split_seed)
+        else:
+            fit, val = carve_val(len(scenes), val_fraction, split_seed)
         scenes = scenes.subset(fit if split == "fit" else val, split)
     return scenes
 

@@ -13,7 +13,7 @@ import pandas as pd
 
 from .paths import DataError
 
-VERSION = 1
+VERSION = 2  # 2: each scene's video index (``video``) for carving validation by video
 COLUMNS = ["frame", "trackId", "x", "y", "sceneId", "metaId"]
 
 
@@ -22,8 +22,9 @@ def sdd_file(data_dir: Path, split: str) -> Path:
 
 
 def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, np.ndarray]:
-    """Flat agent-windows (N, Tp/T, 2) in pixels plus agents per scene, scenes sorted by
-    (video name, start frame) and agents by ``metaId``."""
+    """Flat agent-windows (N, Tp/T, 2) in pixels, agents per scene (``counts``) and each scene's
+    video (``video``: index into the sorted video names), scenes sorted by (video name, start
+    frame) and agents by ``metaId``."""
     length = past_len + future_len
     df = pd.read_csv(path, dtype={"sceneId": object})
     missing = [c for c in COLUMNS if c not in df.columns]
@@ -42,4 +43,5 @@ def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, n
     new = np.ones(len(order), bool)
     new[1:] = (video[1:] != video[:-1]) | (start[1:] != start[:-1])
     counts = np.diff(np.append(np.flatnonzero(new), len(order)))
-    return {"past": traj[:, :past_len], "future": traj[:, past_len:], "counts": counts}
+    return {"past": traj[:, :past_len], "future": traj[:, past_len:], "counts": counts,
+            "video": video[new]}

@@ -35,7 +35,7 @@ def load_split(
     source: str = "checkpoint",
 ) -> tuple[str, SceneSet]:
     """``(spec, scenes)``: a split of ``dataset`` (default: the checkpoint's own dataset), cut
-    with the checkpoint's validation fraction and seed when it records them. A dataset of
+    with the checkpoint's validation fraction, seed and ``val_by`` when it records them. A dataset of
     another family or unit than the checkpoint's is refused unless ``allow_other_dataset``
     (see :func:`lrvq.checkpoints.check_dataset`)."""
     data = meta["config"]["data"]
@@ -43,7 +43,8 @@ def load_split(
     check_dataset(meta, dataset, source, allow=allow_other_dataset)
     scenes = lrvq_data.load_dataset(dataset, split, data_dir=data_dir,
                           val_fraction=data.get("val_fraction", val_fraction),
-                          split_seed=data.get("split_seed", split_seed))
+                          split_seed=data.get("split_seed", split_seed),
+                          val_by=data.get("val_by", "scene"))
     return dataset, limit_scenes(scenes, limit)
 
 
