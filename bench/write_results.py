@@ -19,7 +19,7 @@ RUNS = {  # results name -> (run folder, config)
     "sdd": ("runs/sdd-cpu300", "configs/sdd-cpu.yaml train.epochs=300"),  # epochs 1-51 ran with train.epochs=400 (resumed)
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
-    "nba-cle": ("runs/nba-cle-cpu", "configs/nba-cle-cpu.yaml"),
+    "nba-cle": ("runs/nba-cle-cpu120", "configs/nba-cle-cpu.yaml"),  # 120 epochs of stage 1 (the config's); 60 before
     "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -322,9 +322,11 @@ def main() -> None:
             "initial weights (docs/RECIPE_STUDY.md). The stage-2 losses of the two stage-1 runs are over different "
             "codes and do not compare.", "",
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)", "",
-            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`; `lrvq plot --log "
-            "\"nba-cle-cpu stage 1=runs/nba-cle-cpu/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`, "
-            "and its `prior` log for stage 2):", "",
+            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`, 120 epochs of stage 1) and of "
+            "the 60-epoch run before it (`lrvq plot --log \"60 epochs (previous nba-cle)=runs/nba-cle-cpu/vqvae/"
+            "log.jsonl\" \"120 epochs (shipped nba-cle)=runs/nba-cle-cpu120/vqvae/log.jsonl\" --output "
+            "docs/img/nba-cle_stage1_curves.png`, and their `prior` logs for stage 2; the stage-2 losses of the two "
+            "stage-1 runs are over different codes and do not compare):", "",
             "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
