@@ -16,7 +16,8 @@ from pathlib import Path
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
-    "sdd": ("runs/sdd-cpu300", "configs/sdd-cpu.yaml train.epochs=300"),  # epochs 1-51 ran with train.epochs=400 (resumed)
+    "sdd": ("runs/sdd-video-scale", "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
+            "\"train.scale_range=[0.75,1.33]\" \"prior.scale_range=[0.75,1.33]\""),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
     "nba-cle": ("runs/nba-cle-cpu120", "configs/nba-cle-cpu.yaml"),  # 120 epochs of stage 1 (the config's); 60 before
@@ -207,14 +208,14 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
 
 
 def figures(key: str) -> list[str]:
-    """Example forecasts made by ``lrvq plot --checkpoint KEY --scene I --steps 10 --output docs/img/KEY_forecast_I.png``."""
+    """Example forecasts made by ``lrvq plot --checkpoint KEY --scene I --output docs/img/KEY_forecast_I.png``."""
     intro = Path("docs/results_intro.md").read_text()
     pngs = [p for p in sorted(Path("docs/img").glob(f"{key}_forecast_*.png")) if p.name not in intro]
     if not pngs:
         return []
     scene = pngs[0].stem.rsplit("_", 1)[1]
     return [f"![{key} forecasts](img/{p.name})" for p in pngs] + [
-        "", f"(`lrvq plot --checkpoint {key} --scene {scene} --steps 10 --output docs/img/{pngs[0].name}`)", ""]
+        "", f"(`lrvq plot --checkpoint {key} --scene {scene} --output docs/img/{pngs[0].name}`)", ""]
 
 
 def ethucy_section() -> list[str]:
