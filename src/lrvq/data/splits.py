@@ -19,14 +19,18 @@ SPLITS = ("train", "val", "fit", "test")
 VAL_BY = ("scene", "video")
 
 
+def _check_fraction(val_fraction: float) -> None:
+    if not 0.0 <= val_fraction < 1.0:
+        raise DataError(f"val_fraction must be in [0, 1), got {val_fraction}")
+
+
 def carve_val(num_scenes: int, val_fraction: float = 0.1, split_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Sorted scene indices ``(fit, val)``: disjoint, together ``range(num_scenes)``.
 
     ``round(val_fraction * num_scenes)`` scenes go to val, at least one when the fraction is
     positive and there are two or more scenes, and never all of them.
     """
-    if not 0.0 <= val_fraction < 1.0:
-        raise DataError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    _check_fraction(val_fraction)
     n_val = int(round(val_fraction * num_scenes))
     if val_fraction > 0 and num_scenes >= 2:
         n_val = min(max(n_val, 1), num_scenes - 1)
@@ -42,8 +46,7 @@ def carve_val_by_group(groups: np.ndarray, val_fraction: float = 0.1,
     at least ``round(val_fraction * num_scenes)`` scenes; at least one group goes to val when
     the fraction is positive and there are two or more groups, and never all of them.
     """
-    if not 0.0 <= val_fraction < 1.0:
-        raise DataError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    _check_fraction(val_fraction)
     groups = np.asarray(groups)
     names, sizes = np.unique(groups, return_counts=True)
     if val_fraction == 0 or len(names) < 2:
