@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--select", default="kmeans")
     ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
-                    help="validation carved by whole scenes or (sdd) whole videos; compare only "
+                    help="validation carved by whole scenes or (sdd, ethucy) whole videos; compare only "
                          "models trained on the matching fit split")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")

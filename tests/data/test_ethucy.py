@@ -70,6 +70,25 @@ def test_folders_map_to_splits(tmp_path):
         load_dataset("ethucy:hotel", "test", data_dir=tmp_path)
 
 
+def test_val_by_video_holds_out_whole_recordings(tmp_path):
+    # three recordings with 2, 3 and 4 pedestrians per window, so a scene's agent count says
+    # which file it came from; 5, 4 and 3 windows each
+    root = tmp_path / "ethucy" / "eth"
+    for k, (n_ped, frames) in enumerate([(2, 24), (3, 23), (4, 22)]):
+        write_tracks(root / "train" / f"rec{k}_train.txt", {p: (0, frames) for p in range(1, n_ped + 1)})
+    write_tracks(root / "val" / "rec0_val.txt", {1: (0, 21), 2: (0, 21)})
+    opts = dict(data_dir=tmp_path, val_fraction=0.3, val_by="video")
+    fit, val = (load_dataset("ethucy:eth", s, **opts) for s in ("fit", "val"))
+    per_scene = lambda s: set(s.scenes.agent_mask.sum(1).tolist())  # noqa: E731
+    assert per_scene(val) and per_scene(fit) and not per_scene(fit) & per_scene(val)
+    windows = {2: 5, 3: 4, 4: 3}  # every window of a held-out recording is in val
+    assert len(val) == sum(windows[n] for n in per_scene(val)) >= 4  # at least 30% of 12
+    assert len(fit) + len(val) == 12 == len(load_dataset("ethucy:eth", "train", **opts))
+    # the default keeps the provided val/ folder (2 windows) and trains on all of train/
+    assert len(load_dataset("ethucy:eth", "val", data_dir=tmp_path)) == 2
+    assert len(load_dataset("ethucy:eth", "fit", data_dir=tmp_path)) == 12
+
+
 README = {  # folder: (train, val, test >= 2, test >= 1) pedestrian-windows
     "eth": (29809, 5349, 181, 364),
     "hotel": (29152, 5136, 1053, 1197),

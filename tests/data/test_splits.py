@@ -91,5 +91,7 @@ def test_val_by_video_holds_out_whole_sdd_videos(tmp_path, write_sdd):
 def test_val_by_video_is_refused_where_scenes_have_no_video(tmp_path):
     with pytest.raises(DataError, match="val_by='video' needs"):
         load_dataset("nfl", "val", data_dir=tmp_path, val_by="video")
+    with pytest.raises(DataError, match="val_by='video' needs"):
+        load_dataset("nba-cle", "fit", data_dir=tmp_path, val_by="video")
     with pytest.raises(DataError, match="unknown val_by"):
         load_dataset("sdd", "val", data_dir=tmp_path, val_by="game")

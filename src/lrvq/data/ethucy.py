@@ -19,7 +19,7 @@ import pandas as pd
 
 from .paths import DataError
 
-VERSION = 1
+VERSION = 2  # 2: each scene's recording (``video``: index of its file) for carving validation by video
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 FOLDERS = ("train", "val", "test")
 
@@ -93,10 +93,14 @@ def ethucy_files(data_dir: Path, scene: str, folder: str) -> list[Path]:
 
 
 def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, min_agents: int = 2):
-    """Social-GAN windows of all ``files`` (runs never cross files): flat arrays and counts."""
+    """Social-GAN windows of all ``files`` (runs never cross files): flat arrays and counts.
+
+    ``video`` gives each scene the index of its file in ``files``: every file is one recording
+    (biwi_hotel, crowds_zara01, students001, ...), so validation can hold out whole recordings.
+    """
     length = past_len + future_len
-    parts, counts = [], []
-    for path in files:
+    parts, counts, video = [], [], []
+    for k, path in enumerate(files):
         df = read_ethucy_file(path)
         frame = df["frame"].to_numpy()
         ped = df["ped"].to_numpy()
@@ -109,9 +113,11 @@ def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, mi
         w = cut_windows(np.zeros(len(ped), np.int64), ped, rank, length, length - 1, min_agents)
         parts.append(gather(xy, w.rows, length))
         counts.append(w.counts)
+        video.append(np.full(len(w.counts), k, np.int64))
     traj = np.concatenate(parts) if parts else np.zeros((0, length, 2), np.float32)
     return {
         "past": traj[:, :past_len],
         "future": traj[:, past_len:],
         "counts": np.concatenate(counts).astype(np.int64),
+        "video": np.concatenate(video) if video else np.zeros(0, np.int64),
     }

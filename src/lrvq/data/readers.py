@@ -142,10 +142,12 @@ def load_dataset(
 ) -> SceneSet:
     """Load one split ("train", "val", "fit" = train minus val, or "test") as a SceneSet.
 
-    ``val_by``: carve "val" from "train" by whole scenes (default) or, for SDD, by whole videos
-    (``"video"``: validation then holds videos training never saw, as test does).
+    ``val_by``: carve "val" from "train" by whole scenes (default) or by whole videos
+    (``"video"``: validation then holds videos training never saw, as test does; SDD and ETH/UCY).
 
     ETH/UCY: "val" is the provided val/ folder; "train" and "fit" are both the train/ folder.
+    With ``val_by="video"`` both are carved from the train/ folder instead: "val" is the train/
+    windows of whole recordings (files) that "fit" leaves out.
     CSV: there is no published split, so "train" and "test" are all windows, and "val"/"fit"
     are carved from them as for the other datasets (overlapping windows of one track may then
     fall on both sides: use it for smoke tests, not for model selection).
@@ -155,14 +157,16 @@ def load_dataset(
     kind, arg = _parse(spec)
     opts = _options(kind, reader_options)
     info = dataset_info(spec, **reader_options)
-    if kind == "ethucy":
+    if kind == "ethucy" and val_by == "video":
+        source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
+    elif kind == "ethucy":
         source, carve = {"fit": "train"}.get(split, split), False
     elif kind == "csv":
         source, carve = "all", split in ("fit", "val")
     else:
         source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
-    if val_by == "video" and kind != "sdd":
-        raise DataError(f"val_by='video' needs a dataset whose scenes record their video (sdd), "
+    if val_by == "video" and kind not in ("sdd", "ethucy"):
+        raise DataError(f"val_by='video' needs a dataset whose scenes record their video (sdd, ethucy), "
                         f"not {spec!r}; use val_by='scene'")
     arrays = _arrays(kind, arg, source, data_dir, opts)
     scenes = SceneSet(_pack(arrays, info), split)
