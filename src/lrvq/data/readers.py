@@ -157,9 +157,7 @@ def load_dataset(
     kind, arg = _parse(spec)
     opts = _options(kind, reader_options)
     info = dataset_info(spec, **reader_options)
-    if kind == "ethucy" and val_by == "video":
-        source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
-    elif kind == "ethucy":
+    if kind == "ethucy" and val_by != "video":  # the provided val/ folder
         source, carve = {"fit": "train"}.get(split, split), False
     elif kind == "csv":
         source, carve = "all", split in ("fit", "val")
