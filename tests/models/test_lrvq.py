@@ -248,3 +248,27 @@ def test_scene_groups_on_worker_threads_give_the_same_forecasts(select):
         torch.set_num_threads(before)
     assert torch.equal(outs[0], outs[1])
     assert (outs[1][batch.agent_mask].abs().sum((-1, -2, -3)) > 0).all()
+
+
+def test_sampling_temperature_sharpens_the_code_draws():
+    """x0 logits / T: T = 1 is the default chain bit for bit; a small T concentrates each reverse
+    step on the denoiser's likeliest codes, so an agent's guesses use fewer distinct codes per
+    position than at T = 1 (not one: when a token is unmasked, and the replace noise, stay random)."""
+    model = _model().eval()
+    batch = _batch()
+
+    def distinct_codes(temperature):
+        model.sample_temperature = temperature
+        codes = model.sample_codes(batch.past, batch.agent_mask, 32, steps=5,
+                                   generator=torch.Generator().manual_seed(0))[0]  # (B, S, A, T)
+        per_token = codes.permute(0, 2, 3, 1)[batch.agent_mask]  # (agents, T, S)
+        used = torch.nn.functional.one_hot(per_token, model.diffusion.num_classes + 1).amax(-2)
+        return codes, used.sum(-1).float().mean()
+
+    default, spread = distinct_codes(1.0)
+    assert torch.equal(default, distinct_codes(1.0)[0])
+    assert distinct_codes(1e-4)[1] < 0.75 * spread
+    model.sample_temperature = 1.0
+    assert ForecastPredictor(model).params().get("temperature") is None
+    model.sample_temperature = 0.5
+    assert ForecastPredictor(model).params()["temperature"] == 0.5

@@ -37,6 +37,9 @@ class LRVQ(nn.Module):
         self.adaptive_aux = bool(getattr(prior_cfg, "adaptive_aux", False))
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
+        # x0 logits are divided by this at every reverse step (1: the paper's sampler; swept on
+        # validation by bench/temperature_sweep.py, where 1 was best: docs/BENCHMARKS.md)
+        self.sample_temperature = 1.0
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
@@ -129,6 +132,8 @@ class LRVQ(nn.Module):
                 logits = self.denoiser.forward_samples(x[::S], t, folded, one).repeat_interleave(S, dim=0)
             else:
                 logits = self._denoise(x, t, folded, parts)
+            if self.sample_temperature != 1.0:
+                logits = logits / self.sample_temperature
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
         codes = rep.unpack(x).view(B, S, A, -1)
         return codes, e_c, h, layout
@@ -330,5 +335,8 @@ class ForecastPredictor:
                                          self.steps, generator)
 
     def params(self) -> dict:
-        return {"samples": self.num_samples, "select": self.select,
-                "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
+        params = {"samples": self.num_samples, "select": self.select,
+                  "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
+        if self.model.sample_temperature != 1.0:
+            params["temperature"] = self.model.sample_temperature
+        return params
