@@ -36,6 +36,7 @@ def main() -> None:
     ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
                     help="validation carved by whole scenes or (sdd, ethucy) whole videos; compare only "
                          "models trained on the matching fit split")
+    ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
     args = ap.parse_args()
@@ -47,13 +48,13 @@ def main() -> None:
         model = lrvq.load(name)
         for steps in args.steps:
             t = time.time()
-            r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=0)
+            r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
             print(f"{name} ({steps} steps, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
             rows.append({"model": name, "steps": steps, "seconds": round(time.time() - t, 1),
                          "results": r.to_dict()})
     if args.out:
         args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
-                                        "samples": args.samples, "select": args.select, "rows": rows}, indent=1) + "\n")
+                                        "samples": args.samples, "select": args.select, "seed": args.seed, "rows": rows}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
