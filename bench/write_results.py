@@ -16,8 +16,9 @@ from pathlib import Path
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, config)
-    "sdd": ("runs/sdd-video-scale", "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
-            "\"train.scale_range=[0.75,1.33]\" \"prior.scale_range=[0.75,1.33]\""),
+    # stage 1 of runs/sdd-video-scale, stage 2 of runs/sdd-prior-rot180 (the folder links the two)
+    "sdd": ("runs/sdd-video-scale-rot180", "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
+            "\"train.scale_range=[0.75,1.33]\" \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
     "nba-cle": ("runs/nba-cle-cpu120", "configs/nba-cle-cpu.yaml"),  # 120 epochs of stage 1 (the config's); 60 before

@@ -6,9 +6,10 @@
 # at 0 for the first 30% of training, then ramped; L2 reconstruction loss; VQ-loss weight ramped
 # over the first 5%). Stage 2 as in sdd-fast.yaml.
 # The shipped `sdd` adds, as overrides: data.val_by=video (validation = held-out training videos,
-# as test is other videos), train.epochs=300 and scale augmentation in both stages, chosen on that
-# validation (docs/RECIPE_STUDY.md): lrvq fit --config configs/sdd-cpu.yaml data.val_by=video
-# train.epochs=300 "train.scale_range=[0.75,1.33]" "prior.scale_range=[0.75,1.33]"
+# as test is other videos), train.epochs=300, scale augmentation in both stages and stage-2 scenes
+# rotated by up to 180 deg (not the authors' 5), chosen on that validation (docs/RECIPE_STUDY.md):
+# lrvq fit --config configs/sdd-cpu.yaml data.val_by=video train.epochs=300
+# "train.scale_range=[0.75,1.33]" "prior.scale_range=[0.75,1.33]" prior.rotation_deg=180
 data:
   dataset: sdd
 model:
