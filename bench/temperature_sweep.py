@@ -5,7 +5,7 @@ sampler; T < 1 sharper, T > 1 flatter code distributions). The shipped model, N 
 k-means, its default reverse steps, one seed:
 
     python bench/temperature_sweep.py sdd --val-by video --temps 0.5 0.65 0.8 1.0 1.25 1.5 2.0 \\
-        --out docs/results/sdd_temperature_val.json
+        --out runs/sdd_temperature_val.json
 
 Rows are appended to ``--out`` as they finish (a killed sweep keeps its rows; rerun the
 missing temperatures). The temperature is the model attribute ``LRVQ.sample_temperature``.
@@ -30,7 +30,7 @@ import lrvq  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("model", help="shipped name, .safetensors file or run folder")
-    ap.add_argument("--dataset", default=None, help="dataset spec (default: the model's name)")
+    ap.add_argument("--dataset", default=None, help="dataset spec (default: the model argument, right for a shipped name)")
     ap.add_argument("--val-by", default="scene", choices=("scene", "video"))
     ap.add_argument("--scenes", type=int, default=100000, help="first N validation scenes (default: all)")
     ap.add_argument("--temps", type=float, nargs="+", default=[0.8, 1.0, 1.25])
