@@ -7,6 +7,8 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
         --out docs/results/sdd_candidates_val.json
     python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors \\
         --val-by video --scenes 100000      # two runs trained with data.val_by=video
+    python bench/compare_on_val.py sdd --val-by video --scenes 100000 --steps 20 \\
+        --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
 """
 
 from __future__ import annotations
@@ -36,22 +38,29 @@ def main() -> None:
     ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
                     help="validation carved by whole scenes or (sdd, ethucy) whole videos; compare only "
                          "models trained on the matching fit split")
+    ap.add_argument("--temperatures", type=float, nargs="+", default=[1.0],
+                    help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
     args = ap.parse_args()
+    if any(t <= 0 for t in args.temperatures):
+        ap.error("--temperatures must be positive")
     torch.set_num_threads(args.threads)
     val = lrvq.load_dataset(args.dataset, "val", val_by=args.val_by)
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name in args.models:
         model = lrvq.load(name)
-        for steps in args.steps:
-            t = time.time()
-            r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
-            print(f"{name} ({steps} steps, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
-            rows.append({"model": name, "steps": steps, "seconds": round(time.time() - t, 1),
-                         "results": r.to_dict()})
+        for temperature in args.temperatures:
+            model.model.sample_temperature = temperature
+            for steps in args.steps:
+                t = time.time()
+                r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
+                label = f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
+                print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
+                rows.append({"model": name, "steps": steps, "temperature": temperature,
+                             "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:
         args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
                                         "samples": args.samples, "select": args.select, "seed": args.seed, "rows": rows}, indent=1) + "\n")
