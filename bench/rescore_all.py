@@ -7,8 +7,12 @@ baselines (constant velocity, sampled constant velocity). Files go to
 ``docs/results/<key>_lrvq_<select>.json``, ``<key>_lrvq_n20.json`` and
 ``baseline_<spec>_<method>.json`` (the names bench/write_results.py reads).
 
-Resumable: a file that already covers its whole split (its num_agents is the split's) is
-skipped, so a killed run continues where it stopped; ``--force`` rescores anyway. ``--limit``
+Resumable at two levels: a file that already covers its whole split (its num_agents is the
+split's) is skipped (``--force`` rescores anyway), and each lrvq evaluation saves its running
+sums after every batch in ``--work-dir`` (default runs/rescore-progress; see
+lrvq.evaluation.resume), so a run killed mid-dataset continues from its last batch, in this
+session or a later one, with the numbers of an uninterrupted run. A progress file is removed
+once its results files are written. ``--limit``
 is for checking the script only (files then go to ``--out-dir``, which must not be
 docs/results). Prints each job's time and the total, with a progress bar (agents/s, ETA) for
 each evaluation.
@@ -59,17 +63,23 @@ def is_complete(path: Path, agents: int, limit: int | None, lrvq_file: bool = Fa
             and (not lrvq_file or "coherent" in extra))
 
 
-def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed: int, limit: int | None) -> None:
+def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed: int, limit: int | None,
+               work: Path) -> None:
     """Every missing lrvq file of one dataset: the N = 200 selections (from one draw where the
-    package scores several selections at once) and N = K = 20."""
+    package scores several selections at once) and N = K = 20, each resumable from ``work``."""
     model = lrvq.load(key)
     common = dict(k=20, steps=steps, seed=seed, diagnostics=True, dataset=key, extra={"limit": limit}, progress=True)
     many = [s for s in names if s != "n20"]
     if many:
-        for s, r in zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many, **common)):
+        resume = work / f"{key}_lrvq_{'+'.join(many)}.progress.pt"
+        for s, r in zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many,
+                                                       resume=resume, **common)):
             r.to_json(names[s])
+        resume.unlink()
     if "n20" in names:
-        lrvq.evaluate(model, scenes, samples=20, select="none", **common).to_json(names["n20"])
+        resume = work / f"{key}_lrvq_n20.progress.pt"
+        lrvq.evaluate(model, scenes, samples=20, select="none", resume=resume, **common).to_json(names["n20"])
+        resume.unlink()
 
 
 def main() -> None:
@@ -80,6 +90,8 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--limit", type=int, default=None, help="first N test scenes: checks only")
     p.add_argument("--out-dir", default="docs/results")
+    p.add_argument("--work-dir", default="runs/rescore-progress",
+                   help="progress files of unfinished evaluations (continued from on the next run)")
     p.add_argument("--force", action="store_true", help="rescore files that are already complete")
     args = p.parse_args()
     out = Path(args.out_dir)
@@ -101,7 +113,8 @@ def main() -> None:
         t0 = time.perf_counter()
         print(f"{key}: scoring {agents} agents in {len(scenes)} scenes ({len(todo)} lrvq files to write)", flush=True)
         if todo:
-            score_lrvq(key, scenes, todo, args.steps, args.seed, args.limit)
+            work = Path(args.work_dir) / ("whole" if args.limit is None else f"limit{args.limit}")
+            score_lrvq(key, scenes, todo, args.steps, args.seed, args.limit, work)
         for m, f in base_files.items():
             if args.force or not is_complete(f, agents, args.limit):
                 lrvq.evaluate(m, scenes, k=20, seed=args.seed, dataset=tag, extra={"limit": args.limit},

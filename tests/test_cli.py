@@ -61,6 +61,18 @@ def test_evaluate_cv_sampled_fits_on_fit_split(fake_data, tmp_path):
     assert r["extra"]["params"]["sigma_speed"] > 0 and r["extra"]["params"]["fit_split"] == "fit"
 
 
+def test_evaluate_progress_file_is_used_then_removed(fake_data, tmp_path, capsys):
+    plain, resumed, progress = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "p.pt"
+    args = ["evaluate", "-d", "toy", "-m", "cv-sampled", "--k", "5", "--batch-size", "1", "--no-progress"]
+    assert cli.main(args + ["-o", str(plain)]) == 0
+    assert cli.main(args + ["-o", str(resumed), "--progress-file", str(progress)]) == 0
+    assert not progress.exists()  # the results are written: the running sums are spent
+    a, b = json.loads(plain.read_text()), json.loads(resumed.read_text())
+    assert a["horizons"] == b["horizons"]
+    assert cli.main(args + ["-o", str(resumed), "--progress-file", str(resumed)]) == 2  # its own output
+    assert "progress file" in capsys.readouterr().err
+
+
 def test_data_errors_are_one_line_exit_2(fake_data, capsys):
     assert cli.main(["evaluate", "--dataset", "missing", "--method", "cv"]) == 2
     err = capsys.readouterr().err

@@ -326,6 +326,7 @@ def evaluate(
     data_dir: str | None = None,
     dataset: str | None = None,
     extra: dict[str, Any] | None = None,
+    resume: str | Path | None = None,
 ) -> Results:
     """Score ``model`` on ``scenes``: per-agent and joint minADE/minFDE at every horizon.
 
@@ -337,7 +338,10 @@ def evaluate(
     ``predict(batch, k, generator)``. ``batch_size``: scenes per batch (64 for a forecaster, 256
     otherwise; results are reproducible for a given batch size). ``device`` is for baselines (a
     forecaster runs where it was loaded). ``dataset`` labels the results
-    (default: the scenes' dataset); ``extra`` is recorded in ``Results.extra``.
+    (default: the scenes' dataset); ``extra`` is recorded in ``Results.extra``. ``resume``: a
+    progress file, saved after every batch; a killed run given the same file continues where it
+    stopped, with the numbers of an uninterrupted run (it refuses a file of another evaluation,
+    and stays when the run ends: delete it once the results are saved).
     """
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
@@ -348,7 +352,7 @@ def evaluate(
         record = evaluate_predictor(
             predictor, scenes, k, dataset=dataset, method=method, batch_size=batch_size or 64, seed=seed,
             device=model.device, progress=progress,
-            extra={"checkpoint": model.source, "params": predictor.params(), **extra},
+            extra={"checkpoint": model.source, "params": predictor.params(), **extra}, resume=resume,
         )
         if diagnostics:
             record["extra"].update(model_report.diagnostics(
@@ -373,7 +377,7 @@ def evaluate(
                         f"a baseline name ({', '.join(BASELINES)}) or a predictor")
     record = evaluate_predictor(predictor, scenes, k, dataset=dataset, method=method,
                                 batch_size=batch_size or 256, seed=seed, device=device, progress=progress,
-                                extra=extra)
+                                extra=extra, resume=resume)
     return Results.from_dict(record)
 
 
@@ -395,6 +399,7 @@ def evaluate_selections(
     diagnostics: bool = False,
     dataset: str | None = None,
     extra: dict[str, Any] | None = None,
+    resume: str | Path | None = None,
 ) -> list[Results]:
     """Score several N -> K selections of **one** draw of ``samples`` guesses per batch: one
     :class:`Results` per method of ``selects``, in order.
@@ -403,7 +408,8 @@ def evaluate_selections(
     :func:`evaluate`. Each method's numbers equal those of :func:`evaluate` with that method
     alone (each reduction has its own seeded stream). Joint metrics are ``None`` for methods
     that are not scene-coherent (``kmeans``). ``none`` (N = K) is its own draw: use
-    :func:`evaluate`. ``extra["seconds"]`` is the time of the shared draw.
+    :func:`evaluate`. ``extra["seconds"]`` is the time of the shared draw. ``resume``: a
+    progress file, as in :func:`evaluate`.
     """
     if not isinstance(model, Forecaster):
         raise TypeError(f"evaluate_selections needs a Forecaster (lrvq.load), got {type(model).__name__}")
@@ -414,7 +420,7 @@ def evaluate_selections(
     records = evaluate_modes(
         predictor, scenes, k, methods={m: _method_label(samples, k, m) for m in selects}, dataset=dataset,
         batch_size=batch_size or 64, seed=seed, device=model.device, progress=progress,
-        extra={"checkpoint": model.source, **dict(extra or {})},
+        extra={"checkpoint": model.source, "params": predictor.params(), **dict(extra or {})}, resume=resume,
     )
     report = None
     if diagnostics:

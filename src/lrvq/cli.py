@@ -148,6 +148,10 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
+    p.add_argument("--progress-file", default=None, metavar="FILE",
+                   help="save the running sums here after every batch and continue from them if the "
+                        "file exists (a killed run resumes with the same numbers); removed once the "
+                        "results are written (forecasts and baselines, not the stage-1 report)")
     p.add_argument("--batch-size", type=_positive_int, default=None,
                    help="scenes per batch (default: 256, 64 for a checkpoint)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
@@ -157,10 +161,12 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    if args.output:
-        from lrvq.files import check_output
+    from lrvq.files import check_output
 
+    if args.output:
         check_output(args.output)  # before the work: a bad -o fails now, not after the run
+    if args.progress_file:
+        check_output(args.progress_file, [args.output] if args.output else (), what="progress file")
     if args.threads:
         import torch
 
@@ -171,7 +177,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
             k=args.k, samples=args.samples, select=args.select, steps=args.steps, limit=args.limit,
             seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
-            allow_other_dataset=args.allow_other_dataset,
+            allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
         )
     else:
         if not args.method or not args.dataset:
@@ -187,6 +193,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         modes = [r.extra.get("params", {}).get("select", "") for r in runs]
         for r, path in zip(runs, output_paths(args.output, modes)):
             print(f"results written to {r.to_json(path)}")
+    if args.progress_file:
+        from pathlib import Path
+
+        Path(args.progress_file).unlink(missing_ok=True)  # the results are out: the sums are spent
     return 0
 
 
@@ -202,6 +212,7 @@ def _evaluate_baseline(args: argparse.Namespace):
         args.method, sceneset, args.k, seed=args.seed, fit=fit, dataset=args.dataset,
         batch_size=args.batch_size or 256, device=args.device, progress=not args.no_progress,
         extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed, "val_by": args.val_by},
+        resume=args.progress_file,
     )
 
 
@@ -210,11 +221,12 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
                        steps: int | None = None, limit: int | None = None, seed: int = 0,
                        batch_size: int | None = None, device: str = "cpu", progress: bool = True,
-                       allow_other_dataset: bool = False):
+                       allow_other_dataset: bool = False, resume: str | None = None):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
     the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes (a list of
-    them when ``select`` names several methods, comma-separated)."""
+    them when ``select`` names several methods, comma-separated). ``resume``: a progress file
+    (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
     import lrvq
     from lrvq.checkpoints import read_checkpoint
     from lrvq.evaluation.model_report import load_split, reconstruction_report
@@ -230,9 +242,10 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
-                                        dataset=dataset, extra={"limit": limit})
+                                        dataset=dataset, extra={"limit": limit}, resume=resume)
     return lrvq.evaluate(forecaster, scenes, k, samples, select, steps, seed, batch_size=batch_size,
-                         progress=progress, diagnostics=True, dataset=dataset, extra={"limit": limit})
+                         progress=progress, diagnostics=True, dataset=dataset, extra={"limit": limit},
+                         resume=resume)
 
 
 # --------------------------------------------------------------------------- data

@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 from lrvq.config import check_device
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.files import read_json_file, write_json_atomic
+from lrvq.evaluation.resume import EvaluationProgress, scenes_digest, weights_digest
 from lrvq.metrics import PROTOCOL, MetricAccumulator
 from lrvq.sampling import INCOHERENT_REASON
 
@@ -61,11 +62,13 @@ def evaluate_predictor(
     device: str | torch.device = "cpu",
     progress: bool = True,
     extra: dict[str, Any] | None = None,
+    resume: str | Path | None = None,
 ) -> dict[str, Any]:
     """Predict ``k`` futures for every scene of ``sceneset`` and return the results dict.
 
     The sampling generator is seeded with ``seed`` and consumed in batch order, so a run is
-    reproducible for a given batch size.
+    reproducible for a given batch size. ``resume``: a progress file, saved after every batch
+    and continued from if it exists (see :mod:`lrvq.evaluation.resume`).
     """
     name = method or predictor.name
     coherent = getattr(predictor, "coherent", False)
@@ -74,7 +77,8 @@ def evaluate_predictor(
         return {name: predictor.predict(batch, k, generator=generator)}
 
     return _evaluate(predict, {name: coherent}, sceneset, k, dataset=dataset, batch_size=batch_size,
-                     seed=seed, device=device, progress=progress, extra=extra or {})[0]
+                     seed=seed, device=device, progress=progress, extra=extra or {},
+                     resume=resume, model=getattr(predictor, "model", None))[0]
 
 
 @torch.no_grad()
@@ -90,13 +94,15 @@ def evaluate_modes(
     device: str | torch.device = "cpu",
     progress: bool = True,
     extra: dict[str, Any] | None = None,
+    resume: str | Path | None = None,
 ) -> list[dict[str, Any]]:
     """One draw per batch, scored under several reductions: one results dict per mode.
 
     ``predictor.predict_modes(batch, k, generator)`` returns ``{mode: (B, A, K, T, 2)}`` and
     ``predictor.coherence[mode]`` says whether that mode is scene-coherent; ``methods`` maps
     each mode to the ``method`` label of its results. ``extra["seconds"]`` is the time of the
-    shared draw and every reduction together (the same in each results dict).
+    shared draw and every reduction together (the same in each results dict). ``resume`` as in
+    :func:`evaluate_predictor`.
     """
     names = {mode: methods[mode] for mode in predictor.coherence}
 
@@ -105,7 +111,8 @@ def evaluate_modes(
 
     coherence = {names[m]: c for m, c in predictor.coherence.items()}
     runs = _evaluate(predict, coherence, sceneset, k, dataset=dataset, batch_size=batch_size, seed=seed,
-                     device=device, progress=progress, extra=extra or {})
+                     device=device, progress=progress, extra=extra or {}, resume=resume,
+                     model=getattr(predictor, "model", None))
     for mode, r in zip(predictor.coherence, runs):
         r["extra"]["select"] = mode
         r["extra"]["modes_in_draw"] = list(predictor.coherence)
@@ -113,24 +120,45 @@ def evaluate_modes(
 
 
 def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *, dataset, batch_size,
-              seed, device, progress, extra) -> list[dict[str, Any]]:
+              seed, device, progress, extra, resume=None, model=None) -> list[dict[str, Any]]:
     check_device(str(device), "device")
     generator = torch.Generator(device=device).manual_seed(seed)
     accs = {name: MetricAccumulator(sceneset.info) for name in coherence}
+    saved = None
+    if resume is not None:
+        identity = {
+            "methods": coherence, "k": k, "seed": seed, "batch_size": batch_size, "dataset": dataset,
+            "split": sceneset.split, "num_scenes": len(sceneset), "num_agents": sceneset.num_agents,
+            "scenes": scenes_digest(sceneset.scenes),
+            "weights": weights_digest(model) if isinstance(model, torch.nn.Module) else None,
+            **{f"extra.{key}": value for key, value in extra.items()},  # steps, samples, checkpoint, ...
+        }
+        saved = EvaluationProgress(resume, identity, accs)
+        saved.restore(generator)
+    done = saved.batches_done if saved else 0
+    cpu = machine()["cpu"]
     start = time.perf_counter()
     # the bar counts agents, not batches: a batch costs about its agents x samples, and batches
     # differ many times over in agents (1 to 20+ per scene), so agents/s and the ETA stay honest
-    bar = tqdm(total=sceneset.num_agents, desc=f"evaluate {', '.join(coherence)}", unit="agent",
-               disable=not progress, leave=False, smoothing=0.1)
-    for batch in sceneset.batches(batch_size):
+    scored = next(iter(accs.values())).num_agents
+    bar = tqdm(total=sceneset.num_agents, initial=scored, desc=f"evaluate {', '.join(coherence)}",
+               unit="agent", disable=not progress, leave=False, smoothing=0.1)
+    rest = torch.arange(done * batch_size, len(sceneset))
+    for i, batch in enumerate(sceneset.batches(batch_size, indices=rest), start=done + 1):
         batch = batch.to(device)
         preds = predict(batch, k, generator)
         for name, pred in preds.items():
             accs[name].update(pred, batch, coherent=coherence[name])
         bar.update(int(batch.agent_mask.sum()))
+        if saved:
+            saved.save(i, time.perf_counter() - start, generator, cpu)
     bar.close()
-    seconds = round(time.perf_counter() - start, 3)
+    seconds = round(time.perf_counter() - start + (saved.seconds_before if saved else 0.0), 3)
     info = sceneset.info
+    resumed = {}
+    if saved and saved.resumed_from:
+        resumed = {"resumed": {"from_batch": saved.resumed_from, "progress_file": str(resume),
+                               "cpus": saved.cpus}}
     return [{
         "dataset": dataset or info.name,
         "split": sceneset.split,
@@ -147,6 +175,7 @@ def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *
             "batch_size": batch_size,
             "seed": seed,
             "machine": machine(),
+            **resumed,
             **extra,
         },
     } for name, acc in accs.items()]
