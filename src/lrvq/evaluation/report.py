@@ -157,7 +157,7 @@ def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *
     info = sceneset.info
     resumed = {}
     if saved and saved.resumed_from:
-        resumed = {"resumed": {"from_batch": saved.resumed_from, "progress_file": str(resume),
+        resumed = {"resumed": {"from_batch": saved.resumed_from, "progress_file": Path(resume).name,
                                "cpus": saved.cpus}}
     return [{
         "dataset": dataset or info.name,
