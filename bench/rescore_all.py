@@ -75,11 +75,11 @@ def score_lrvq(key: str, scenes, names: dict[str, Path], steps: int | None, seed
         for s, r in zip(many, lrvq.evaluate_selections(model, scenes, samples=200, selects=many,
                                                        resume=resume, **common)):
             r.to_json(names[s])
-        resume.unlink()
+        resume.unlink(missing_ok=True)  # none when the split had no scenes
     if "n20" in names:
         resume = work / f"{key}_lrvq_n20.progress.pt"
         lrvq.evaluate(model, scenes, samples=20, select="none", resume=resume, **common).to_json(names["n20"])
-        resume.unlink()
+        resume.unlink(missing_ok=True)  # none when the split had no scenes
 
 
 def main() -> None:
