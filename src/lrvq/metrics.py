@@ -144,6 +144,17 @@ class MetricAccumulator:
         self.num_agents += int(agent_mask.sum())
         self.num_scenes += int(agent_mask.any(dim=1).sum())
 
+    def state_dict(self) -> dict:
+        """The running sums and counts (what a resumable evaluation saves after each batch)."""
+        return {"sums": dict(self.sums), "num_agents": self.num_agents, "num_scenes": self.num_scenes,
+                "coherent": self.coherent}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict` of an accumulator with the same horizons."""
+        self.sums = {key: state["sums"][key].to(torch.float64) for key in self.steps}
+        self.num_agents, self.num_scenes = int(state["num_agents"]), int(state["num_scenes"])
+        self.coherent = bool(state["coherent"])
+
     def compute(self) -> dict[str, dict[str, float | None]]:
         """``{horizon key: {ade, fde, joint_ade, joint_fde}}``; NaN if no agent was seen, the
         joint entries ``None`` if any batch was not scene-coherent."""

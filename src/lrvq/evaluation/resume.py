@@ -87,9 +87,7 @@ class EvaluationProgress:
                     f"{self.path}: progress of another evaluation ({key}: saved {saved.get(key)!r}, "
                     f"now {self.identity.get(key)!r}); delete it to start afresh, or pass another path")
         for name, acc in self.accumulators.items():
-            s = state["methods"][name]
-            acc.sums = {key: s["sums"][key].to(torch.float64) for key in acc.sums}
-            acc.num_agents, acc.num_scenes, acc.coherent = int(s["num_agents"]), int(s["num_scenes"]), bool(s["coherent"])
+            acc.load_state_dict(state["methods"][name])
         if generator is not None and "generator" in state:
             generator.set_state(state["generator"])
         self.batches_done = self.resumed_from = int(state["batches_done"])
@@ -107,9 +105,7 @@ class EvaluationProgress:
             "batches_done": batches_done,
             "seconds": self.seconds_before + seconds,
             "cpus": cpus,
-            "methods": {name: {"sums": dict(acc.sums), "num_agents": acc.num_agents,
-                               "num_scenes": acc.num_scenes, "coherent": acc.coherent}
-                        for name, acc in self.accumulators.items()},
+            "methods": {name: acc.state_dict() for name, acc in self.accumulators.items()},
         }
         if generator is not None:
             state["generator"] = generator.get_state()
