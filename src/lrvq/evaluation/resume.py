@@ -30,24 +30,25 @@ from lrvq.metrics import MetricAccumulator
 FORMAT = "lrvq-evaluation-progress/1"
 
 
-def weights_digest(module: torch.nn.Module) -> str:
-    """BLAKE2 of every tensor of ``module``'s state dict (names, dtypes, shapes and bytes)."""
+def _digest(tensors) -> str:
+    """BLAKE2 of ``(label, tensor)`` pairs: labels, dtypes, shapes and bytes, in order."""
     h = hashlib.blake2b(digest_size=16)
-    for name, t in sorted(module.state_dict().items()):
+    for label, t in tensors:
         t = t.detach().cpu().contiguous()
-        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(f"{label}|{t.dtype}|{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
+
+
+def weights_digest(module: torch.nn.Module) -> str:
+    """Digest of every tensor of ``module``'s state dict."""
+    return _digest(sorted(module.state_dict().items()))
 
 
 def scenes_digest(batch) -> str:
-    """BLAKE2 of a SceneBatch's split indices, agent mask and tracks: which scenes, in which
+    """Digest of a SceneBatch's split indices, agent mask and tracks: which scenes, in which
     order, with which numbers (a few MB of bytes for the largest test split)."""
-    h = hashlib.blake2b(digest_size=16)
-    for t in (batch.scene_ids.to(torch.int64), batch.agent_mask, batch.past, batch.future):
-        h.update(str(tuple(t.shape)).encode())
-        h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
+    return _digest((name, getattr(batch, name)) for name in ("scene_ids", "agent_mask", "past", "future"))
 
 
 def _canonical(identity: dict[str, Any]) -> dict[str, Any]:
