@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--select", default="kmeans")
     ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
-                    help="validation carved by whole scenes or (sdd, ethucy) whole videos; compare only "
+                    help="validation carved by whole scenes or whole videos / games; compare only "
                          "models trained on the matching fit split")
     ap.add_argument("--temperatures", type=float, nargs="+", default=[1.0],
                     help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's)")

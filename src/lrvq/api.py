@@ -229,7 +229,7 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 
     ``spec``: ``sdd``, ``nfl``, ``nba``, ``nba-cle``, ``ethucy:<scene>`` or ``csv:<path>``;
     ``split``: ``train``, ``val``, ``fit`` (train minus val, cut by ``val_fraction`` and
-    ``split_seed``, by whole scenes or, ``val_by="video"`` (SDD, ETH/UCY), whole videos) or ``test``;
+    ``split_seed``, by whole scenes or, ``val_by="video"``, whole videos or games) or ``test``;
     ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``.
     """
     return lrvq_data.load_dataset(spec, split, data_dir=data_dir, val_fraction=val_fraction,

@@ -73,7 +73,7 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
     parser.add_argument("--split-seed", type=int, default=0,
                         help="seed of the train/val split (default: 0)")
     parser.add_argument("--val-by", default="scene", choices=("scene", "video"),
-                        help="carve val by whole scenes or, for sdd and ethucy, whole videos (default: scene; "
+                        help="carve val by whole scenes or whole videos (sdd, ethucy) or games (nba-cle, nfl) (default: scene; "
                              "a checkpoint's own setting wins)")
     parser.add_argument("--allow-other-dataset", action="store_true",
                         help="score a checkpoint on a dataset of another family or unit (a warning, not an error)")

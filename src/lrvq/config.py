@@ -25,7 +25,7 @@ class DataConfig:
     data_dir: str | None = None  # None: $LRVQ_DATA or ../shared/data
     val_fraction: float = 0.1  # fraction of training scenes held out for model selection
     split_seed: int = 0
-    val_by: str = "scene"  # carve val by whole scenes, or "video" (SDD, ETH/UCY: held-out videos, as test)
+    val_by: str = "scene"  # carve val by whole scenes, or "video" (held-out SDD videos, ETH/UCY recordings, NBA/NFL games, as test)
 
 
 @dataclass

@@ -89,9 +89,15 @@ def test_val_by_video_holds_out_whole_sdd_videos(tmp_path, write_sdd):
 
 
 def test_val_by_video_is_refused_where_scenes_have_no_video(tmp_path):
+    csv = tmp_path / "tracks.csv"
+    csv.write_text("scene,frame,agent_id,x,y\n")
     with pytest.raises(DataError, match="val_by='video' needs"):
-        load_dataset("nfl", "val", data_dir=tmp_path, val_by="video")
-    with pytest.raises(DataError, match="val_by='video' needs"):
+        load_dataset(f"csv:{csv}", "val", val_by="video")
+    nba = tmp_path / "nba" / "nba5hz_cle_train.npz"  # a sports file without game_id
+    nba.parent.mkdir()
+    np.savez(nba, traj=np.zeros((4, 30, 11, 2), np.int16))
+    with pytest.raises(DataError, match=r"nba5hz_cle_train.npz: no 'game_id' array"):
         load_dataset("nba-cle", "fit", data_dir=tmp_path, val_by="video")
+    assert len(load_dataset("nba-cle", "fit", data_dir=tmp_path, val_fraction=0.25)) == 3  # by scene still works
     with pytest.raises(DataError, match="unknown val_by"):
         load_dataset("sdd", "val", data_dir=tmp_path, val_by="game")

@@ -4,22 +4,77 @@ import pytest
 from lrvq.data import DataError, dataset_info, load_dataset
 
 
-def write_nba(path, n=4, seed=0):
+def write_nba(path, n=4, seed=0, games=None):
     rng = np.random.default_rng(seed)
     traj = rng.integers(0, 9400, size=(n, 30, 11, 2)).astype(np.int16)
     path.parent.mkdir(parents=True, exist_ok=True)
+    extra = {} if games is None else {"game_id": np.asarray(games, np.int32)}
     np.savez_compressed(path, traj=traj, scale_ft=np.float32(0.01), dt_s=np.float32(0.2),
-                        obs_len=np.int32(10), pred_len=np.int32(20))
+                        obs_len=np.int32(10), pred_len=np.int32(20), **extra)
     return traj
 
 
-def write_nfl(path, n=5, seed=0):
+def write_nfl(path, n=5, seed=0, games=None):
     rng = np.random.default_rng(seed)
     traj = rng.uniform(0, 100, size=(n, 24, 23, 2)).astype(np.float32)
     source = np.arange(n, dtype=np.int8) % 3
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, traj=traj, source=source)
+    extra = {} if games is None else {"game_id": np.asarray(games, np.int64)}
+    np.savez_compressed(path, traj=traj, source=source, **extra)
     return traj, source
+
+
+def _first_x(scenes):
+    """Each scene's first agent's first x: identifies a synthetic scene."""
+    return set(np.round(scenes.scenes.past[:, 0, 0, 0].numpy(), 4).tolist())
+
+
+def test_val_by_video_holds_out_whole_games(tmp_path):
+    games = [1, 1, 1, 2, 2, 3, 3, 3, 3, 4]
+    write_nba(tmp_path / "nba" / "nba5hz_cle_train.npz", n=10, games=games)
+    kw = dict(data_dir=tmp_path, val_fraction=0.2, val_by="video")
+    train = load_dataset("nba-cle", "train", data_dir=tmp_path)
+    fit, val = load_dataset("nba-cle", "fit", **kw), load_dataset("nba-cle", "val", **kw)
+    x = train.scenes.past[:, 0, 0, 0].numpy().round(4)
+    game_of = dict(zip(x.tolist(), games))
+    fit_games, val_games = ({game_of[v] for v in _first_x(s)} for s in (fit, val))
+    assert val_games and not fit_games & val_games  # whole games on each side
+    assert len(fit) + len(val) == 10 and _first_x(fit) | _first_x(val) == _first_x(train)
+    # NFL: the 2017 filter keeps each play's game with it
+    write_nfl(tmp_path / "nfl" / "nfl_train.npz", n=9, games=[7, 7, 7, 8, 8, 8, 9, 9, 9])
+    only = load_dataset("nfl", "val", data_dir=tmp_path, val_fraction=0.3, val_by="video", nfl_2017_only=True)
+    assert len(only) == 1  # plays 0, 3, 6 are the 2017 ones, one per game: one game held out
+
+
+def test_nba_game_id_of_the_wrong_length(tmp_path):
+    write_nba(tmp_path / "nba" / "nba5hz_cle_train.npz", n=4, games=[1, 2, 3])
+    with pytest.raises(DataError, match=r"nba5hz_cle_train.npz: 'game_id' has shape \(3,\), expected \(4,\)"):
+        load_dataset("nba-cle", "train", data_dir=tmp_path)
+
+
+def test_real_nba_cle_scene_carve_leaks_and_game_carve_does_not(real_data):
+    """nba-cle's windows (30 frames, one every 10) overlap their neighbours: a validation carved
+    by window puts frames of nearly every val window, its future included, into fit windows."""
+    path = real_data / "nba" / "nba5hz_cle_train.npz"
+    if not path.is_file():
+        pytest.skip("nba-cle absent")
+    from lrvq.data.splits import carve_val, carve_val_by_group
+
+    z = np.load(path)
+    game, segment, offset = z["game_id"], z["segment_id"], z["offset_in_segment"]
+
+    def shares_future(fit, val):  # val windows whose future frames (10..29) lie in a fit window
+        starts = {}
+        for i in fit:
+            starts.setdefault((game[i], segment[i]), []).append(offset[i])
+        return sum(any(f < offset[i] + 30 and f + 30 > offset[i] + 10 for f in starts.get((game[i], segment[i]), ()))
+                   for i in val)
+
+    fit, val = carve_val(len(game), 0.1, 0)
+    assert shares_future(fit, val) > 0.9 * len(val)
+    fit, val = carve_val_by_group(game, 0.1, 0)
+    assert shares_future(fit, val) == 0 and not set(game[fit]) & set(game[val])
+    assert len(load_dataset("nba-cle", "val", val_by="video")) == len(val)
 
 
 def test_nba_layout_and_units(tmp_path):

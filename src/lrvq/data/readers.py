@@ -89,6 +89,13 @@ def dataset_info(spec: str, **reader_options: Any) -> DatasetInfo:
     return _INFO[kind]
 
 
+def _sports_file(kind: str, root: Path, source: str) -> Path:
+    """The npz file of one published split of nfl, nba or nba-cle."""
+    if kind == "nfl":
+        return root / "nfl" / f"nfl_{source}.npz"
+    return root / "nba" / f"{'nba' if kind == 'nba' else 'nba5hz_cle'}_{source}.npz"
+
+
 def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) -> dict[str, np.ndarray]:
     """The cached flat arrays of one published split (``source``) of a dataset."""
     if kind == "csv":
@@ -109,13 +116,12 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
         files = ethucy.ethucy_files(root, arg, source)
         build = lambda: ethucy.window_ethucy(files, min_agents=int(opts["min_agents"]))  # noqa: E731
         return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
+    path = _sports_file(kind, root, source)
     if kind == "nfl":
-        path = root / "nfl" / f"nfl_{source}.npz"
         if not path.is_file():
             raise DataError(f"data file {path} not found (see the nfl README)")
         build = lambda: sports.read_nfl(path, nfl_2017_only=bool(opts["nfl_2017_only"]))  # noqa: E731
         return cached_arrays("nfl", source, opts, sports.VERSION, [path], build)
-    path = root / "nba" / f"{'nba' if kind == 'nba' else 'nba5hz_cle'}_{source}.npz"
     if not path.is_file():  # read_nba raises the message that says the LED set is not built
         sports.read_nba(path, led=kind == "nba")
     return cached_arrays(kind, source, {}, sports.VERSION, [path], lambda: sports.read_nba(path))
@@ -143,7 +149,8 @@ def load_dataset(
     """Load one split ("train", "val", "fit" = train minus val, or "test") as a SceneSet.
 
     ``val_by``: carve "val" from "train" by whole scenes (default) or by whole videos
-    (``"video"``: validation then holds videos training never saw, as test does; SDD and ETH/UCY).
+    (``"video"``: validation then holds videos training never saw, as test does: SDD videos,
+    ETH/UCY recordings, NBA/NFL games).
 
     ETH/UCY: "val" is the provided val/ folder; "train" and "fit" are both the train/ folder.
     With ``val_by="video"`` both are carved from the train/ folder instead: "val" is the train/
@@ -163,10 +170,13 @@ def load_dataset(
         source, carve = "all", split in ("fit", "val")
     else:
         source, carve = ("test" if split == "test" else "train"), split in ("fit", "val")
-    if val_by == "video" and kind not in ("sdd", "ethucy"):
-        raise DataError(f"val_by='video' needs a dataset whose scenes record their video (sdd, ethucy), "
-                        f"not {spec!r}; use val_by='scene'")
+    if val_by == "video" and kind == "csv":
+        raise DataError(f"val_by='video' needs a dataset whose scenes record their video or game "
+                        f"(sdd, ethucy, nba-cle, nfl), not {spec!r}; use val_by='scene'")
     arrays = _arrays(kind, arg, source, data_dir, opts)
+    if carve and val_by == "video" and "video" not in arrays:
+        raise DataError(f"{_sports_file(kind, resolve_data_dir(data_dir), source)}: no 'game_id' array, so "
+                        f"validation cannot be carved by game; use val_by='scene'")
     scenes = SceneSet(_pack(arrays, info), split)
     if carve:
         if val_by == "video":

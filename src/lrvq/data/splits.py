@@ -4,11 +4,14 @@ Whole scenes (never single agents) go to validation so that no social context le
 "fit" and "val". The carve depends only on the number of scenes (or the scenes' video labels),
 ``val_fraction`` and ``split_seed``, so it is reproducible across machines.
 
-``val_by="video"`` (SDD, ETH/UCY) holds out whole videos instead: SDD's test split is made of
-other videos, and an ETH/UCY test scene is a recording absent from training, so a validation
-split of unseen videos measures what test measures (generalisation to a new camera, place and
-scale), where scenes carved from the training videos (or ETH/UCY's val/ folder, cut from the
-same recordings as train/) do not.
+``val_by="video"`` holds out whole videos instead (SDD videos, ETH/UCY recordings, NBA and NFL
+games): SDD's test split is made of other videos, an ETH/UCY test scene is a recording absent
+from training and the sports test splits are other games, so a validation split of unseen
+videos measures what test measures (generalisation to a new camera, place, scale or game),
+where scenes carved from the training videos (or ETH/UCY's val/ folder, cut from the same
+recordings as train/) do not. Where windows overlap in time (nba-cle: 30 frames every 10),
+carving by scene even puts frames of a validation window, its future included, into training
+windows.
 """
 
 from __future__ import annotations
