@@ -231,3 +231,12 @@ def test_fit_end_to_end_and_resume(env, capsys):
     assert text.count("already finished") == 2
     assert os.stat(out / "prior" / "last.safetensors").st_mtime_ns == stamp
     assert json.loads((out / "results.json").read_text())["horizons"] == r["horizons"]  # seeded
+
+
+def test_fit_no_test_trains_both_stages_and_writes_no_results(env, capsys):
+    root, csv = env
+    out = root / "fit-no-test"
+    assert _main("fit", "--out", out, f"data.dataset=csv:{csv}", *TINY, "--no-test", "--no-progress") == 0
+    assert (out / "vqvae" / "best.safetensors").is_file() and (out / "prior" / "best.safetensors").is_file()
+    assert not list(out.glob("results*.json"))
+    assert "no test evaluation" in capsys.readouterr().out

@@ -383,6 +383,9 @@ def _build_fit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="run folder (default: train.out_dir of the config)")
     p.add_argument("--eval-limit", type=_positive_int, default=None, help="evaluate only the first N test scenes")
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse steps at evaluation (default: prior.sample_steps)")
+    p.add_argument("--no-test", action="store_true",
+                   help="train both stages and stop: no test evaluation (study runs chosen on validation; "
+                        "a whole test split can take hours)")
     _add_config_arguments(p)
     p.set_defaults(func=_run_fit)
 
@@ -408,6 +411,9 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
 
     s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
     s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
+    if args.no_test:
+        print(f"trained; no test evaluation (--no-test): the forecaster is {s2['best_path']}")
+        return 0
     p = cfg.prior
     results = checkpoint_results(
         s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
