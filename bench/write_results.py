@@ -15,13 +15,15 @@ from pathlib import Path
 
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
-RUNS = {  # results name -> (run folder, config)
+RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages come from two runs; config)
     # stage 1 of runs/sdd-video-scale, stage 2 of runs/sdd-prior-rot180 (the folder links the two)
     "sdd": ("runs/sdd-video-scale-rot180", "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
             "\"train.scale_range=[0.75,1.33]\" \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     "nfl": ("runs/nfl-cpu240", "configs/nfl-cpu.yaml"),  # 240 epochs of stage 1 (the config's); 80 before
-    "nba-cle": ("runs/nba-cle-cpu120", "configs/nba-cle-cpu.yaml"),  # 120 epochs of stage 1 (the config's); 60 before
+    # stage 1 of docs/logs/nba-cle-video240, stage 2 of docs/logs/nba-cle-video240-ep90 (logs kept in docs/logs)
+    "nba-cle": ({"vqvae": "docs/logs/nba-cle-video240", "prior": "docs/logs/nba-cle-video240-ep90"},
+                "configs/nba-cle-cpu.yaml"),
     "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -53,7 +55,7 @@ def summarise_runs() -> None:
     for name, (folder, config) in RUNS.items():
         out = {"config": config}
         for stage in ("vqvae", "prior"):
-            log = Path(folder) / stage / "log.jsonl"
+            log = Path(folder[stage] if isinstance(folder, dict) else folder) / stage / "log.jsonl"
             if not log.exists():
                 continue
             rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
@@ -324,11 +326,14 @@ def main() -> None:
             "initial weights (docs/RECIPE_STUDY.md). The stage-2 losses of the two stage-1 runs are over different "
             "codes and do not compare.", "",
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)", "",
-            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`, 120 epochs of stage 1) and of "
-            "the 60-epoch run before it (`lrvq plot --log \"60 epochs (previous nba-cle)=runs/nba-cle-cpu/vqvae/"
-            "log.jsonl\" \"120 epochs (shipped nba-cle)=runs/nba-cle-cpu120/vqvae/log.jsonl\" --output "
-            "docs/img/nba-cle_stage1_curves.png`, and their `prior` logs for stage 2; the stage-2 losses of the two "
-            "stage-1 runs are over different codes and do not compare):", "",
+            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`: 240 epochs of stage 1 and 90 of "
+            "stage 2, validation on the held-out DET game) and of the runs it was chosen against on that game "
+            "(`lrvq plot --log \"120 epochs (not shipped)=docs/logs/nba-cle-video120/vqvae/log.jsonl\" \"240 epochs "
+            "(shipped nba-cle)=docs/logs/nba-cle-video240/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`; "
+            "`lrvq plot --log \"30 epochs (not shipped)=docs/logs/nba-cle-video240/prior/log.jsonl\" \"30 epochs, "
+            "rotated 180 deg (not shipped)=docs/logs/nba-cle-video240-rot180/prior/log.jsonl\" \"90 epochs (shipped "
+            "nba-cle)=docs/logs/nba-cle-video240-ep90/prior/log.jsonl\" --output docs/img/nba-cle_stage2_curves.png`, "
+            "all three on the 240-epoch stage 1; docs/logs/README.md):", "",
             "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",

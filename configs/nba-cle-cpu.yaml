@@ -1,13 +1,17 @@
 # nba-cle (the small real NBA set of 14 Cleveland games; NOT LED's benchmark) with the CPU recipe
 # of configs/sdd-cpu.yaml (chosen by the SDD recipe study on its validation split,
 # docs/RECIPE_STUDY.md): the model of nba-cle-fast.yaml (the authors' NBA model, rank 8),
-# trained with batches of 32 scenes (2x the optimiser steps per epoch) for 3x its epochs (120; 60 before the 120-epoch run was chosen on validation),
-# warm-up + cosine lr, an EMA of the weights (with warm-up: about 2,900 optimiser steps),
-# k-means codebook initialisation and dead-codeword re-seeding, and the authors' schedules
-# (lambda_xi held at 0 for 30%, L2 loss, VQ-weight ramp); stage 2 with cosine lr and no EMA
-# (as configs/nfl-cpu.yaml). About 40 + 7 CPU-minutes (5,280 + 660 optimiser steps).
+# trained with batches of 32 scenes (2x the optimiser steps per epoch) for 240 epochs,
+# warm-up + cosine lr, an EMA of the weights (with warm-up), k-means codebook initialisation and
+# dead-codeword re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss,
+# VQ-weight ramp); stage 2 with cosine lr, no EMA, 90 epochs. Validation holds out a whole game
+# (val_by: video; the windows overlap, so carving single windows leaks, README "Training
+# details"). The stage-1 length (120 -> 240) and stage-2 length (30 -> 90) were chosen on that
+# held-out game (docs/RECIPE_STUDY.md, nba-cle). About 87 + 18 CPU-minutes (8,880 + 1,710 optimiser
+# steps; measured beside other jobs on the 2 cores).
 data:
   dataset: nba-cle
+  val_by: video
 model:
   codebook: low_rank
   rank: 8
@@ -18,7 +22,7 @@ model:
   recon_loss: l2
   vq_warmup: 0.05
 train:
-  epochs: 120
+  epochs: 240
   batch_size: 32
   lr: 0.001
   schedule: cosine
@@ -28,10 +32,10 @@ train:
   rotation_deg: 180.0
   val_every: 3
   threads: 1
-  out_dir: runs/nba-cle-cpu120
+  out_dir: runs/nba-cle-video240
 prior:
   layers: 1
-  epochs: 30
+  epochs: 90
   batch_size: 64
   lr: 0.001
   lr_schedule: cosine
