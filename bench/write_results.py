@@ -32,8 +32,10 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2"),
     "ethucy-univ": ("runs/ethucy-univ-cpu",
                     "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true"),
-    "ethucy-zara2": ("runs/ethucy-zara2-cpu",
-                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.ema_warmup=true prior.ema_warmup=true"),
+    # stage 1 of docs/logs/ethucy-zara2-cpu80, stage 2 (60 epochs) of docs/logs/ethucy-zara2-cpu80-p60
+    "ethucy-zara2": ({"vqvae": "docs/logs/ethucy-zara2-cpu80", "prior": "docs/logs/ethucy-zara2-cpu80-p60"},
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
+                     "prior.ema_warmup=true prior.epochs=60"),
 }
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
@@ -280,8 +282,13 @@ def ethucy_section() -> list[str]:
                            f"({t['vqvae']['train_seconds'] / 60:.1f} + {t['prior']['train_seconds'] / 60:.1f} min)")
     if budgets:
         lines += ["Budgets (training loop, one CPU thread, other jobs sharing the cores): " + "; ".join(budgets) + ".", ""]
-    training = "; ".join(f"{s}: `lrvq fit --config {RUNS[f'ethucy-{s}'][1]} train.out_dir={RUNS[f'ethucy-{s}'][0]}`"
-                         for s in ETHUCY)
+    def command(s: str) -> str:
+        folder, config = RUNS[f"ethucy-{s}"]
+        if isinstance(folder, dict):  # the stages come from two runs: fit reruns both, logs in docs/logs
+            return f"{s}: `lrvq fit --config {config}` (logs: {folder['vqvae']}, {folder['prior']})"
+        return f"{s}: `lrvq fit --config {config} train.out_dir={folder}`"
+
+    training = "; ".join(command(s) for s in ETHUCY)
     lines += [f"Commands: training {training}; shipping `lrvq export runs/ethucy-<scene>-cpu/prior "
               "src/lrvq/weights/ethucy-<scene>.safetensors` (float16 weights; the numbers above are from the shipped "
               "file); scoring on the whole split, every 200 -> 20 selection from one draw, then N = K and the "
@@ -290,9 +297,12 @@ def ethucy_section() -> list[str]:
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
     if Path("docs/img/ethucy_stage1_curves.png").exists():
-        logs = " ".join(f'"{s}={RUNS[f"ethucy-{s}"][0]}/vqvae/log.jsonl"' for s in ETHUCY)
-        lines += ["Learning curves of the five shipped models, stage 1 and stage 2 (`lrvq plot --log " + logs
-                  + " --output docs/img/ethucy_stage1_curves.png`, and the `prior` logs for stage 2):", "",
+        old = [s for s in ETHUCY if isinstance(RUNS[f"ethucy-{s}"][0], dict)]  # retrained after the figure
+        logs = " ".join(f'"{s}=runs/ethucy-{s}-cpu{"80" if s == "eth" else ""}/vqvae/log.jsonl"' for s in ETHUCY)
+        note = (f" {', '.join(old)}: the curves are of the model before the shipped one, whose logs are in docs/logs"
+                if old else "")
+        lines += ["Learning curves of the five models, stage 1 and stage 2 (`lrvq plot --log " + logs
+                  + " --output docs/img/ethucy_stage1_curves.png`, and the `prior` logs for stage 2)." + note + ":", "",
                   "![ETH/UCY stage 1](img/ethucy_stage1_curves.png)",
                   "![ETH/UCY stage 2](img/ethucy_stage2_curves.png)", ""]
     for s in ETHUCY:
