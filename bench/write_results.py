@@ -37,6 +37,9 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
                      "prior.ema_warmup=true prior.epochs=60"),
 }
+# the runs docs/img/ethucy_stage{1,2}_curves.png was drawn from (their logs were lost with an older machine)
+ETHUCY_FIGURE_RUNS = {"eth": "runs/ethucy-eth-cpu80", "hotel": "runs/ethucy-hotel-cpu", "univ": "runs/ethucy-univ-cpu",
+                      "zara1": "runs/ethucy-zara1-cpu", "zara2": "runs/ethucy-zara2-cpu"}
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
 PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20
@@ -47,6 +50,12 @@ PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20
 }
 
 
+def stage_folder(name: str, stage: str) -> str:
+    """The run folder holding one stage's log of a trained model (RUNS)."""
+    folder = RUNS[name][0]
+    return folder[stage] if isinstance(folder, dict) else folder
+
+
 def load(name: str) -> dict | None:
     path = RES / f"{name}.json"
     return json.loads(path.read_text()) if path.exists() else None
@@ -54,10 +63,10 @@ def load(name: str) -> dict | None:
 
 def summarise_runs() -> None:
     """Budget of each trained model (epochs, seconds) from its run logs -> *_training.json."""
-    for name, (folder, config) in RUNS.items():
+    for name, (_, config) in RUNS.items():
         out = {"config": config}
         for stage in ("vqvae", "prior"):
-            log = Path(folder[stage] if isinstance(folder, dict) else folder) / stage / "log.jsonl"
+            log = Path(stage_folder(name, stage)) / stage / "log.jsonl"
             if not log.exists():
                 continue
             rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
@@ -297,8 +306,8 @@ def ethucy_section() -> list[str]:
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
     if Path("docs/img/ethucy_stage1_curves.png").exists():
-        old = [s for s in ETHUCY if isinstance(RUNS[f"ethucy-{s}"][0], dict)]  # retrained after the figure
-        logs = " ".join(f'"{s}=runs/ethucy-{s}-cpu{"80" if s == "eth" else ""}/vqvae/log.jsonl"' for s in ETHUCY)
+        old = [s for s in ETHUCY if stage_folder(f"ethucy-{s}", "vqvae") != ETHUCY_FIGURE_RUNS[s]]
+        logs = " ".join(f'"{s}={ETHUCY_FIGURE_RUNS[s]}/vqvae/log.jsonl"' for s in ETHUCY)
         note = (f" {', '.join(old)}: the curves are of the model before the shipped one, whose logs are in docs/logs"
                 if old else "")
         lines += ["Learning curves of the five models, stage 1 and stage 2 (`lrvq plot --log " + logs
