@@ -157,6 +157,30 @@ def test_export_half_precision_loads_and_forecasts(runs, capsys):
     assert out.is_file()
 
 
+def test_export_stage1_of_a_forecaster_trains_a_new_prior(runs, capsys):
+    """``lrvq export --stage vqvae``: a forecaster's VQ-VAE alone, as a stage-1 checkpoint equal to
+    the one inside the forecaster, on which ``lrvq train prior`` builds a new stage 2."""
+    from lrvq.checkpoints import load_forecaster, load_vqvae
+
+    root, csv = runs
+    stage1 = root / "stage1.safetensors"
+    assert _main("export", root / "prior", stage1, "--stage", "vqvae", "--float32") == 0
+    vqvae, meta = load_vqvae(stage1)
+    forecaster, fmeta = load_forecaster(root / "prior" / "best.safetensors")
+    assert meta["stage"] == "vqvae" and meta["exported"]["stage_of"] == "prior"
+    assert "train_state" not in meta and meta["lambda_xi"] == fmeta["lambda_xi"]
+    own, inner = vqvae.state_dict(), forecaster.vqvae.state_dict()
+    assert own.keys() == inner.keys() and all(torch.equal(own[k], inner[k]) for k in own)
+    assert _main("train", "prior", "--vqvae", stage1, "--out", root / "prior2", "--no-progress",
+                 f"data.dataset=csv:{csv}", *TINY) == 0
+    again, _ = load_forecaster(root / "prior2" / "best.safetensors")
+    assert all(torch.equal(a, b) for a, b in zip(again.vqvae.state_dict().values(), inner.values()))
+    # a stage-1 file holds no prior: a clear error, nothing written
+    capsys.readouterr()
+    assert _main("export", root / "vq", root / "no.safetensors", "--stage", "prior") == 2
+    assert "holds no prior" in capsys.readouterr().err and not (root / "no.safetensors").exists()
+
+
 def test_plots(runs):
     root, _ = runs
     png = root / "scene.png"

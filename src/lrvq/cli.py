@@ -528,13 +528,15 @@ def _build_export(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", help="a .safetensors file, a run folder or a shipped name")
     p.add_argument("output", help="target .safetensors file (e.g. src/lrvq/weights/<name>.safetensors)")
     p.add_argument("--float32", action="store_true", help="keep float32 weights (twice the size)")
+    p.add_argument("--stage", choices=("vqvae", "prior"),
+                   help="vqvae: write only the stage 1 (VQ-VAE) of a forecaster file, for `lrvq train prior --vqvae`")
     p.set_defaults(func=_run_export)
 
 
 def _run_export(args: argparse.Namespace) -> int:
     from lrvq.weights import export_checkpoint
 
-    out = export_checkpoint(args.checkpoint, args.output, half=not args.float32)
+    out = export_checkpoint(args.checkpoint, args.output, half=not args.float32, stage=args.stage)
     print(f"{out}: {out.stat().st_size / 1e6:.2f} MB")
     return 0
 

@@ -38,21 +38,41 @@ def resolve_checkpoint(name_or_path: str) -> Path:
     raise FileNotFoundError(f"checkpoint {name_or_path!r} is neither a file nor a shipped model (shipped: {names})")
 
 
-def export_checkpoint(source: str | Path, target: str | Path, half: bool = True) -> Path:
+def export_checkpoint(source: str | Path, target: str | Path, half: bool = True, stage: str | None = None) -> Path:
     """Copy a checkpoint's model weights and metadata (no optimizer or RNG state), in float16
     when ``half``: how the shipped files are made. Loading casts back to float32, since
-    ``load_state_dict`` copies into the model's own float32 parameters."""
+    ``load_state_dict`` copies into the model's own float32 parameters.
+
+    ``stage="vqvae"`` on a forecaster (stage-2) file writes its stage 1 alone: the VQ-VAE's
+    weights as a stage-1 checkpoint, so a new prior can be trained on a shipped model's stage 1
+    (``lrvq train prior --vqvae``) when that run's own stage-1 file is gone. The stage-1
+    training state is not in a forecaster file, so the extract has none.
+    """
     from lrvq.checkpoints import read_checkpoint, write_tensors
     from lrvq.files import check_output
 
+    if stage not in (None, "vqvae", "prior"):
+        raise ValueError(f"stage must be vqvae or prior, not {stage!r}")
     source_path = resolve_checkpoint(str(source))
     check_output(target, inputs=[source_path])  # never strip a checkpoint in place
     tensors, meta = read_checkpoint(source_path)
-    model = {k: v.half() if half and v.is_floating_point() else v for k, v in tensors.items() if k.startswith("model.")}
+    model = {k: v for k, v in tensors.items() if k.startswith("model.")}
     if not model:
         raise ValueError(f"{source}: checkpoint has no model weights")
+    have = meta.get("stage")
     meta = {k: v for k, v in meta.items() if k not in ("optimizer", "rng")}
+    if stage is not None and stage != have:
+        if (stage, have) != ("vqvae", "prior"):
+            raise ValueError(f"{source}: a stage-{have!r} checkpoint holds no {stage} stage to export")
+        prefix = "model.vqvae."
+        model = {"model." + k[len(prefix):]: v for k, v in model.items() if k.startswith(prefix)}
+        meta = {k: v for k, v in meta.items() if k not in ("train_state", "vqvae")}
+        meta["stage"] = "vqvae"
+    if half:
+        model = {k: v.half() if v.is_floating_point() else v for k, v in model.items()}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
+    if stage == "vqvae" and have == "prior":
+        meta["exported"]["stage_of"] = "prior"  # stage 1 taken out of a forecaster file
     target = Path(target)
     write_tensors(target, model, meta, inputs=(source_path,))
     return target
