@@ -30,8 +30,11 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-hotel": ("runs/ethucy-hotel-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2"),
-    "ethucy-univ": ("runs/ethucy-univ-cpu",
-                    "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true"),
+    # stage 1 of runs/ethucy-univ-cpu (its log lost with an older machine), stage 2 (60 epochs, trained on that
+    # stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-univ-p60
+    "ethucy-univ": ({"vqvae": "runs/ethucy-univ-cpu", "prior": "docs/logs/ethucy-univ-p60"},
+                    "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true "
+                    "prior.epochs=60"),
     # stage 1 of docs/logs/ethucy-zara2-cpu80, stage 2 (60 epochs) of docs/logs/ethucy-zara2-cpu80-p60
     "ethucy-zara2": ({"vqvae": "docs/logs/ethucy-zara2-cpu80", "prior": "docs/logs/ethucy-zara2-cpu80-p60"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
@@ -62,12 +65,18 @@ def load(name: str) -> dict | None:
 
 
 def summarise_runs() -> None:
-    """Budget of each trained model (epochs, seconds) from its run logs -> *_training.json."""
+    """Budget of each trained model (epochs, seconds) from its run logs -> *_training.json.
+
+    A stage whose log is not on this machine keeps the entry already in the file (e.g. the
+    stage 1 of a model whose stage 2 was retrained on it after the stage-1 run was lost)."""
     for name, (_, config) in RUNS.items():
+        before = load(f"{name}_training") or {}
         out = {"config": config}
         for stage in ("vqvae", "prior"):
             log = Path(stage_folder(name, stage)) / stage / "log.jsonl"
             if not log.exists():
+                if stage in before:
+                    out[stage] = before[stage]
                 continue
             rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
             key = "val_recon_ade" if stage == "vqvae" else "val_loss"
@@ -294,7 +303,9 @@ def ethucy_section() -> list[str]:
     def command(s: str) -> str:
         folder, config = RUNS[f"ethucy-{s}"]
         if isinstance(folder, dict):  # the stages come from two runs: fit reruns both, logs in docs/logs
-            return f"{s}: `lrvq fit --config {config}` (logs: {folder['vqvae']}, {folder['prior']})"
+            logs = ", ".join(f if Path(f).is_dir() else f"{f} for {stage}, lost with an earlier machine"
+                             for stage, f in folder.items())
+            return f"{s}: `lrvq fit --config {config}` (logs: {logs})"
         return f"{s}: `lrvq fit --config {config} train.out_dir={folder}`"
 
     training = "; ".join(command(s) for s in ETHUCY)
@@ -306,7 +317,8 @@ def ethucy_section() -> list[str]:
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
     if Path("docs/img/ethucy_stage1_curves.png").exists():
-        old = [s for s in ETHUCY if stage_folder(f"ethucy-{s}", "vqvae") != ETHUCY_FIGURE_RUNS[s]]
+        old = [s for s in ETHUCY if any(stage_folder(f"ethucy-{s}", stage) != ETHUCY_FIGURE_RUNS[s]
+                                        for stage in ("vqvae", "prior"))]
         logs = " ".join(f'"{s}={ETHUCY_FIGURE_RUNS[s]}/vqvae/log.jsonl"' for s in ETHUCY)
         note = (f" {', '.join(old)}: the curves are of the model before the shipped one, whose logs are in docs/logs"
                 if old else "")
