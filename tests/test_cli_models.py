@@ -160,11 +160,18 @@ def test_export_half_precision_loads_and_forecasts(runs, capsys):
 def test_export_stage1_of_a_forecaster_trains_a_new_prior(runs, capsys):
     """``lrvq export --stage vqvae``: a forecaster's VQ-VAE alone, as a stage-1 checkpoint equal to
     the one inside the forecaster, on which ``lrvq train prior`` builds a new stage 2."""
+    from safetensors import safe_open
+
     from lrvq.checkpoints import load_forecaster, load_vqvae
 
     root, csv = runs
     stage1 = root / "stage1.safetensors"
     assert _main("export", root / "prior", stage1, "--stage", "vqvae", "--float32") == 0
+    # float32 as labelled, even when taken out of a float16 (shipped-style) file
+    assert _main("export", root / "prior", root / "half.safetensors") == 0
+    assert _main("export", root / "half.safetensors", root / "s1.safetensors", "--stage", "vqvae", "--float32") == 0
+    with safe_open(str(root / "s1.safetensors"), "pt") as f:
+        assert {f.get_tensor(k).dtype for k in f.keys() if f.get_tensor(k).is_floating_point()} == {torch.float32}
     vqvae, meta = load_vqvae(stage1)
     forecaster, fmeta = load_forecaster(root / "prior" / "best.safetensors")
     assert meta["stage"] == "vqvae" and meta["exported"]["stage_of"] == "prior"

@@ -68,8 +68,8 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
         model = {"model." + k[len(prefix):]: v for k, v in model.items() if k.startswith(prefix)}
         meta = {k: v for k, v in meta.items() if k not in ("train_state", "vqvae")}
         meta["stage"] = "vqvae"
-    if half:
-        model = {k: v.half() if v.is_floating_point() else v for k, v in model.items()}
+    # float32 means float32 even from a float16 file (the values are exact either way)
+    model = {k: (v.half() if half else v.float()) if v.is_floating_point() else v for k, v in model.items()}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
     if stage == "vqvae" and have == "prior":
         meta["exported"]["stage_of"] = "prior"  # stage 1 taken out of a forecaster file
