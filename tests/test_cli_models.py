@@ -188,6 +188,38 @@ def test_export_stage1_of_a_forecaster_trains_a_new_prior(runs, capsys):
     assert "holds no prior" in capsys.readouterr().err and not (root / "no.safetensors").exists()
 
 
+def test_init_starts_a_run_from_trained_weights(runs, capsys):
+    """``lrvq train --init``: stage 1 from a forecaster's VQ-VAE, stage 2 from its prior network,
+    each with a fresh schedule (at a learning rate of ~0 the weights stay the trained ones); the
+    start is recorded, a resume must name it, and a file without that part is a clear error."""
+    from lrvq.checkpoints import load_forecaster, load_vqvae, read_checkpoint
+
+    root, csv = runs
+    data, still = f"data.dataset=csv:{csv}", ["train.lr=1e-12", "prior.lr=1e-12", "model.reseed_dead=false"]
+    trained, _ = load_forecaster(root / "prior" / "best.safetensors")
+    assert _main("train", "vqvae", "--init", root / "prior", "--out", root / "vq_init", "--no-progress",
+                 data, *TINY, *still) == 0
+    vqvae, meta = load_vqvae(root / "vq_init" / "best.safetensors")
+    assert meta["init"] == str(root / "prior") and meta["lambda_xi"] == 1.0
+    for k, v in vqvae.state_dict().items():
+        assert torch.allclose(v, trained.vqvae.state_dict()[k], atol=1e-6), k
+    assert _main("train", "prior", "--vqvae", root / "vq_init" / "best.safetensors", "--init", root / "prior",
+                 "--out", root / "prior_init", "--no-progress", data, *TINY, *still) == 0
+    again, _ = load_forecaster(root / "prior_init" / "best.safetensors")
+    for k, v in again.denoiser.state_dict().items():
+        assert torch.allclose(v, trained.denoiser.state_dict()[k], atol=1e-6), k
+    # a resume without the same --init would change the run's schedules: refused, kept
+    before = read_checkpoint(root / "vq_init" / "last.safetensors")[1]["train_state"]
+    capsys.readouterr()
+    assert _main("train", "vqvae", "--resume", "--out", root / "vq_init", "--no-progress", data, *TINY, *still) == 2
+    assert "--init" in capsys.readouterr().err
+    assert read_checkpoint(root / "vq_init" / "last.safetensors")[1]["train_state"] == before
+    # a stage-1 file has no prior network to start from
+    assert _main("train", "prior", "--vqvae", root / "vq" / "best.safetensors", "--init", root / "vq",
+                 "--out", root / "prior_bad", "--no-progress", data, *TINY) == 2
+    assert "no denoiser weights" in capsys.readouterr().err and not (root / "prior_bad").exists()
+
+
 def test_plots(runs):
     root, _ = runs
     png = root / "scene.png"

@@ -145,6 +145,27 @@ def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Conf
     return tensors, meta, cfg, VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
 
 
+def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[str, Any]:
+    """Copy one part of a trained checkpoint into ``module``, for a run that starts from trained
+    weights (``lrvq train --init``): ``part="vqvae"`` takes a stage-1 file's VQ-VAE or a
+    forecaster's, ``part="denoiser"`` a forecaster's prior network. Returns the file's metadata.
+    ``path`` may name a shipped model. Weights of another architecture are a clear error
+    (:func:`load_model_weights`)."""
+    from lrvq.weights import resolve_checkpoint
+
+    path = resolve_checkpoint(str(path))
+    tensors, meta = read_checkpoint(path)
+    stage = meta.get("stage")
+    prefix = {("vqvae", "vqvae"): "model.", ("vqvae", "prior"): "model.vqvae.",
+              ("denoiser", "prior"): "model.denoiser."}.get((part, stage))
+    if prefix is None:
+        wanted = "a stage-1 (vqvae) or stage-2 (prior) checkpoint" if part == "vqvae" else "a stage-2 (prior) checkpoint"
+        raise ValueError(f"{path}: not {wanted} (stage={stage!r}), so it has no {part} weights to start from")
+    part_tensors = {"model." + k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+    load_model_weights(module, part_tensors, path)
+    return meta
+
+
 def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
     """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
     check_device(device, "device")

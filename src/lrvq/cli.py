@@ -348,6 +348,10 @@ def _build_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vqvae", help="stage-1 checkpoint to build the prior on (stage prior)")
     p.add_argument("--out", help="run folder (default: <train.out_dir>/<stage>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--init", metavar="CKPT",
+                   help="start from the weights of a trained checkpoint or shipped model (stage vqvae: its VQ-VAE; "
+                        "stage prior: its prior network) with a fresh optimiser and schedule: fine-tune on your "
+                        "own tracks, or train a finished model longer")
     _add_config_arguments(p)
     p.set_defaults(func=_run_train)
 
@@ -365,14 +369,14 @@ def _run_train(args: argparse.Namespace) -> int:
     if args.stage == "vqvae":
         from lrvq.training.vqvae_stage import VQVAEStage
 
-        stage = VQVAEStage(cfg, info)
+        stage = VQVAEStage(cfg, info, init=args.init)
     else:
         from lrvq.training.prior_stage import PriorStage
         from lrvq.weights import resolve_checkpoint
 
         if not args.vqvae:
             raise UsageError("train prior needs --vqvae CKPT (a stage-1 checkpoint)")
-        stage = PriorStage(cfg, info, resolve_checkpoint(args.vqvae))
+        stage = PriorStage(cfg, info, resolve_checkpoint(args.vqvae), init=args.init)
     fit, val = _fit_val(cfg)
     _run_stage(stage, fit, val, out, args.resume, not args.no_progress)
     return 0

@@ -46,3 +46,28 @@ def test_kmeans_init_places_codewords_at_latent_clusters():
     # every latent is closer to its nearest codeword than to the mean latent, on average
     nearest = torch.cdist(z, table).min(1).values.mean()
     assert nearest < (z - z.mean(0)).norm(dim=1).mean()
+
+
+def test_a_run_started_from_trained_weights_keeps_them_and_skips_the_fresh_model_schedules(tmp_path):
+    """``init``: the VQ-VAE starts as the trained one (not the seed's random weights), lambda_xi
+    is the trained model's from the first step, the VQ weight is full and k-means leaves the
+    trained codebook alone."""
+    from lrvq.checkpoints import write_tensors
+
+    cfg = ("model.codebook_init=kmeans", "model.codebook_size=4", "model.lambda_hold=0.3", "model.vq_warmup=0.5")
+    trained = VQVAEStage(tiny_config(*cfg, "train.seed=7"), INFO)
+    path = tmp_path / "s1.safetensors"
+    write_tensors(path, {f"model.{k}": v for k, v in trained.model.state_dict().items()},
+                  {**trained.meta(), "lambda_xi": 1.0})
+    fresh = VQVAEStage(tiny_config(*cfg), INFO)
+    warm = VQVAEStage(tiny_config(*cfg), INFO, init=path)
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))  # noqa: E731
+    assert same(warm.model, trained.model) and not same(fresh.model, trained.model)
+    assert (fresh.lambda_at(0.0), warm.lambda_at(0.0)) == (0.0, 1.0)
+    assert (fresh.vq_weight_at(0.0), warm.vq_weight_at(0.0)) == (0.0, 1.0)
+    table = warm.model.codebook_module.weight.detach().clone()
+    warm.train_loss(warm.model, scenes(20).scenes, progress=0.0)
+    warm.end_epoch(warm.model)
+    assert torch.equal(warm.model.codebook_module.weight, table) and warm.meta()["init"] == str(path)
+    with pytest.raises(ValueError, match="do not fit the model"):  # another architecture: a clear error
+        VQVAEStage(tiny_config(*cfg, "model.d_model=24", "model.mlp_dim=48"), INFO, init=path)

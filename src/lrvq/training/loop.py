@@ -177,6 +177,10 @@ def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
         same = Path(os.path.realpath(saved_meta["vqvae"])) == Path(os.path.realpath(new_meta["vqvae"]))
         if not same:
             changes.append(f"--vqvae: {saved_meta['vqvae']} -> {new_meta['vqvae']}")
+    old_init, new_init = saved_meta.get("init"), new_meta.get("init")  # a warm start skips stage 1's ramps
+    if (old_init is None) != (new_init is None) or (
+            old_init is not None and os.path.realpath(old_init) != os.path.realpath(new_init)):
+        changes.append(f"--init: {old_init} -> {new_init}")
     return changes
 
 

@@ -26,7 +26,9 @@ class PriorStage:
     name = "prior"
     select_key = "loss"
 
-    def __init__(self, cfg: Config, info: DatasetInfo, vqvae_path: str | Path):
+    def __init__(self, cfg: Config, info: DatasetInfo, vqvae_path: str | Path, init: str | Path | None = None):
+        """``init``: a forecaster whose prior network to start from (fresh optimiser and
+        schedule), e.g. to fine-tune a shipped model's prior after its stage 1 was fine-tuned."""
         seed_everything(cfg.train.seed)
         vqvae, vq_meta = load_vqvae(vqvae_path)
         # a prior learns the codes of its data: a VQ-VAE of another dataset is refused
@@ -36,6 +38,12 @@ class PriorStage:
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
         self.cfg.model = Config.from_dict(vq_meta["config"]).model
         self.model = LRVQ(vqvae, cfg.prior, vq_meta.get("lambda_xi", 1.0))
+        self.init = None
+        if init is not None:
+            from lrvq.checkpoints import init_weights
+
+            init_weights(self.model.denoiser, init, "denoiser")
+            self.init = str(init)
 
     def settings(self) -> LoopSettings:
         t, p = self.cfg.train, self.cfg.prior
@@ -55,5 +63,6 @@ class PriorStage:
         return prior_metrics(model, val_set)
 
     def meta(self) -> dict[str, Any]:
-        return {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
+        meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": float(self.model.lambda_xi), "vqvae": self.vqvae_path}
+        return meta if self.init is None else {**meta, "init": self.init}

@@ -8,6 +8,7 @@ trains the code prior with this VQ-VAE frozen. Loading a trained VQ-VAE for use 
 from __future__ import annotations
 
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -24,11 +25,22 @@ class VQVAEStage:
     name = "vqvae"
     select_key = "recon_ade"
 
-    def __init__(self, cfg: Config, info: DatasetInfo):
+    def __init__(self, cfg: Config, info: DatasetInfo, init: str | Path | None = None):
+        """``init``: a trained checkpoint (stage 1 or forecaster) to start from instead of random
+        weights, to fine-tune on other tracks or train a finished model longer. Such a run has
+        a fresh optimiser and learning-rate schedule but skips what only a fresh model needs:
+        the k-means codebook initialisation, the lambda_xi hold and ramp (lambda_xi is the
+        trained model's from the first step) and the VQ-weight ramp."""
         seed_everything(cfg.train.seed)  # the initial weights depend on the seed alone
         self.cfg, self.info = cfg, info
         self.model = VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
         self.lambda_xi = 0.0
+        self.init, self.init_lambda_xi = None, None
+        if init is not None:
+            from lrvq.checkpoints import init_weights
+
+            meta = init_weights(self.model, init, "vqvae")
+            self.init, self.init_lambda_xi = str(init), float(meta.get("lambda_xi", 1.0))
 
     def settings(self) -> LoopSettings:
         t = self.cfg.train
@@ -44,13 +56,15 @@ class VQVAEStage:
         over the next ``model.lambda_ramp``."""
         if self.cfg.model.codebook != "low_rank":
             return 1.0
+        if self.init_lambda_xi is not None:
+            return self.init_lambda_xi
         ramp = max(self.cfg.model.lambda_ramp, 1e-9)
         return float(lambda_ramp(min(1.0, max(0.0, progress - self.cfg.model.lambda_hold) / ramp)))
 
     def vq_weight_at(self, progress: float) -> float:
         """Weight of the embedding + commitment losses: a linear ramp over ``model.vq_warmup``."""
         warm = self.cfg.model.vq_warmup
-        return 1.0 if warm <= 0 else min(1.0, progress / warm)
+        return 1.0 if warm <= 0 or self.init is not None else min(1.0, progress / warm)
 
     def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float):
         self.lambda_xi = self.lambda_at(progress)
@@ -76,7 +90,7 @@ class VQVAEStage:
         codes = out["codes_packed"].reshape(-1)
         used = torch.bincount(codes, minlength=self.cfg.model.codebook_size) > 0
         self._used = used if getattr(self, "_used", None) is None else self._used | used
-        if self.cfg.model.codebook_init == "kmeans" and progress == 0.0:
+        if self.cfg.model.codebook_init == "kmeans" and progress == 0.0 and self.init is None:
             self._pending_init = True  # the first step of a run (never again after a resume)
 
     @torch.no_grad()
@@ -113,6 +127,7 @@ class VQVAEStage:
         return metrics
 
     def meta(self) -> dict[str, Any]:
-        return {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
+        meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": self.lambda_xi}
+        return meta if self.init is None else {**meta, "init": self.init}
 
