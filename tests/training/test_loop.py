@@ -57,6 +57,24 @@ def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
+def test_a_resume_with_more_epochs_keeps_the_ramps_where_the_run_had_brought_them(tmp_path):
+    """train.epochs may grow on resume (train a finished run longer): the learning rate follows
+    the longer schedule, but lambda_xi must not fall back into its ramp (epoch 3 of 8 sits inside
+    the ramp that the 2-epoch run had finished)."""
+    ramps = ("model.lambda_hold=0.1", "model.lambda_ramp=0.3", "model.vq_warmup=0.5", "train.schedule=cosine")
+    fit, val = split(scenes(40))
+    first = VQVAEStage(tiny_config("train.epochs=2", *ramps), INFO)
+    train(first, first.settings(), fit, val, tmp_path, progress_bar=False)
+    longer = VQVAEStage(tiny_config("train.epochs=8", *ramps), INFO)
+    assert longer.lambda_at(0.25) == pytest.approx(0.5)  # the schedule itself, before the resume
+    train(longer, longer.settings(), fit, val, tmp_path, resume=True, progress_bar=False)
+    rows = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == list(range(1, 9))
+    assert rows[1]["train_lambda_xi"] == 1.0 and all(r["train_lambda_xi"] == 1.0 for r in rows[2:])
+    assert longer.vq_weight_at(0.25) == 1.0 and longer.lambda_at(0.25) == 1.0
+    assert rows[2]["lr"] > rows[1]["lr"]  # while the learning rate restarts on the longer cosine
+
+
 def test_seeded_runs_are_reproducible_and_seeds_matter(tmp_path):
     a, _ = _run(tmp_path / "a", epochs=1, seed=3)
     b, _ = _run(tmp_path / "b", epochs=1, seed=3)

@@ -267,6 +267,8 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             ema.n_averaged.fill_(int(n) if n is not None else int(meta["train_state"]["step"]))
         state = meta["train_state"]
         start_epoch, best, best_epoch, step = state["epoch"], state["best"], state["best_epoch"], state["step"]
+        if hasattr(stage, "on_resume"):
+            stage.on_resume(meta)  # e.g. stage 1's ramps never step back when train.epochs grew
         if ddp.main:
             print(f"resuming {stage.name} from {last_path} at epoch {start_epoch}")
     # find_unused_parameters: a batch of one-agent scenes skips the social attention

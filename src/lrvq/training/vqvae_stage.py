@@ -35,6 +35,7 @@ class VQVAEStage:
         self.cfg, self.info = cfg, info
         self.model = VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
         self.lambda_xi = 0.0
+        self.reached = 0.0  # the progress a resumed run had reached by its own length (on_resume)
         self.init, self.init_lambda_xi = None, None
         if init is not None:
             from lrvq.checkpoints import init_weights
@@ -59,12 +60,21 @@ class VQVAEStage:
         if self.init_lambda_xi is not None:
             return self.init_lambda_xi
         ramp = max(self.cfg.model.lambda_ramp, 1e-9)
+        progress = max(progress, self.reached)
         return float(lambda_ramp(min(1.0, max(0.0, progress - self.cfg.model.lambda_hold) / ramp)))
 
     def vq_weight_at(self, progress: float) -> float:
         """Weight of the embedding + commitment losses: a linear ramp over ``model.vq_warmup``."""
         warm = self.cfg.model.vq_warmup
-        return 1.0 if warm <= 0 or self.init is not None else min(1.0, progress / warm)
+        return 1.0 if warm <= 0 or self.init is not None else min(1.0, max(progress, self.reached) / warm)
+
+    def on_resume(self, meta: dict[str, Any]) -> None:
+        """A run resumed with more ``train.epochs`` has a smaller progress than it had reached:
+        its learning rate follows the longer schedule (a warm restart), but the lambda_xi and
+        VQ-weight ramps stay where the run had brought them instead of stepping back."""
+        state, epochs = meta["train_state"], meta.get("config", {}).get("train", {}).get("epochs")
+        if epochs:
+            self.reached = max(self.reached, state["epoch"] / epochs)
 
     def train_loss(self, model: torch.nn.Module, batch: SceneBatch, progress: float):
         self.lambda_xi = self.lambda_at(progress)
