@@ -5,9 +5,12 @@
 # re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss, VQ-weight
 # ramp); stage 2 with cosine lr and no EMA. The shipped `nfl` model: 240 epochs of stage 1
 # (88 CPU-minutes measured, partly on a shared machine; 80 epochs took 25 and validated
-# 0.64 m reconstruction against 0.42, 1.29/2.32 m ADE20/FDE20 at 3.2 s against 1.11/1.99) + 30 of
-# stage 2 (6.6 CPU-minutes).
-# Stage 2 has about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
+# 0.64 m reconstruction against 0.42, 1.29/2.32 m ADE20/FDE20 at 3.2 s against 1.11/1.99) + 90 of
+# stage 2 (18.2 CPU-minutes; trained on that stage 1 taken out of the file with `lrvq export nfl
+# s1.safetensors --stage vqvae --float32`; 30 epochs, 6.6 CPU-minutes, validated 1.024/1.825 m at
+# 20 steps against 0.987/1.795, docs/RECIPE_STUDY.md). 20 reverse steps, chosen on the whole
+# validation split (docs/BENCHMARKS.md).
+# Stage 2 at 30 epochs had about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
 # weights still ~40% at their initialisation and lost on validation (docs/RECIPE_STUDY.md); for an
 # EMA on so short a run, use prior.ema_warmup: true.
 data:
@@ -34,11 +37,11 @@ train:
   out_dir: runs/nfl-cpu240
 prior:
   layers: 1
-  epochs: 30
+  epochs: 90
   batch_size: 32
   lr: 0.001
   lr_schedule: cosine
   warmup: 0.02
   ema: 0.0
   val_every: 3
-  sample_steps: 5
+  sample_steps: 20
