@@ -145,6 +145,12 @@ def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Conf
     return tensors, meta, cfg, VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
 
 
+def part_weights(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The tensors under ``prefix`` (e.g. ``model.vqvae.``) keyed as a checkpoint of that part
+    alone (``model.<name>``): a forecaster's stage 1 or prior network on its own."""
+    return {"model." + k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+
+
 def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[str, Any]:
     """Copy one part of a trained checkpoint into ``module``, for a run that starts from trained
     weights (``lrvq train --init``): ``part="vqvae"`` takes a stage-1 file's VQ-VAE or a
@@ -161,8 +167,7 @@ def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[s
     if prefix is None:
         wanted = "a stage-1 (vqvae) or stage-2 (prior) checkpoint" if part == "vqvae" else "a stage-2 (prior) checkpoint"
         raise ValueError(f"{path}: not {wanted} (stage={stage!r}), so it has no {part} weights to start from")
-    part_tensors = {"model." + k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-    load_model_weights(module, part_tensors, path)
+    load_model_weights(module, part_weights(tensors, prefix), path)
     return meta
 
 

@@ -173,15 +173,17 @@ def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
             before = old.get(section, {}).get(key)
             if dotted not in SAFE_TO_CHANGE and _plain(before) != _plain(value):
                 changes.append(f"{dotted}: {before!r} -> {value!r}")
-    if "vqvae" in new_meta and saved_meta.get("vqvae") is not None:
-        same = Path(os.path.realpath(saved_meta["vqvae"])) == Path(os.path.realpath(new_meta["vqvae"]))
-        if not same:
-            changes.append(f"--vqvae: {saved_meta['vqvae']} -> {new_meta['vqvae']}")
+    if "vqvae" in new_meta and saved_meta.get("vqvae") is not None and not _same_file(saved_meta["vqvae"], new_meta["vqvae"]):
+        changes.append(f"--vqvae: {saved_meta['vqvae']} -> {new_meta['vqvae']}")
     old_init, new_init = saved_meta.get("init"), new_meta.get("init")  # a warm start skips stage 1's ramps
-    if (old_init is None) != (new_init is None) or (
-            old_init is not None and os.path.realpath(old_init) != os.path.realpath(new_init)):
+    if not _same_file(old_init, new_init):
         changes.append(f"--init: {old_init} -> {new_init}")
     return changes
+
+
+def _same_file(a: str | None, b: str | None) -> bool:
+    """Two recorded paths (or both None) that name the same file."""
+    return a == b or (a is not None and b is not None and os.path.realpath(a) == os.path.realpath(b))
 
 
 def _plain(v: Any) -> Any:

@@ -48,7 +48,7 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     (``lrvq train prior --vqvae``) when that run's own stage-1 file is gone. The stage-1
     training state is not in a forecaster file, so the extract has none.
     """
-    from lrvq.checkpoints import read_checkpoint, write_tensors
+    from lrvq.checkpoints import part_weights, read_checkpoint, write_tensors
     from lrvq.files import check_output
 
     if stage not in (None, "vqvae", "prior"):
@@ -64,8 +64,7 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     if stage is not None and stage != have:
         if (stage, have) != ("vqvae", "prior"):
             raise ValueError(f"{source}: a stage-{have!r} checkpoint holds no {stage} stage to export")
-        prefix = "model.vqvae."
-        model = {"model." + k[len(prefix):]: v for k, v in model.items() if k.startswith(prefix)}
+        model = part_weights(model, "model.vqvae.")
         meta = {k: v for k, v in meta.items() if k not in ("train_state", "vqvae")}
         meta["stage"] = "vqvae"
     # float32 means float32 even from a float16 file (the values are exact either way)
