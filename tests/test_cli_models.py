@@ -203,9 +203,15 @@ def test_init_starts_a_run_from_trained_weights(runs, capsys):
     assert meta["init"] == str(root / "prior") and meta["lambda_xi"] == 1.0
     for k, v in vqvae.state_dict().items():
         assert torch.allclose(v, trained.vqvae.state_dict()[k], atol=1e-6), k
-    assert _main("train", "prior", "--vqvae", root / "vq_init" / "best.safetensors", "--init", root / "prior",
-                 "--out", root / "prior_init", "--no-progress", data, *TINY, *still) == 0
-    again, _ = load_forecaster(root / "prior_init" / "best.safetensors")
+    assert _main("train", "prior", "--vqvae", root / "vq_init" / "best.safetensors",
+                 "--init", root / "prior" / "best.safetensors", "--out", root / "prior_init", "--no-progress", data, *TINY, *still) == 0
+    again, again_meta = load_forecaster(root / "prior_init" / "best.safetensors")
+    # the forecaster names both starts: its prior's and its stage 1's
+    assert again_meta["init"] == str(root / "prior" / "best.safetensors")
+    assert again_meta["vqvae_init"] == str(root / "prior")
+    # its stage 1 taken out again carries that stage 1's start, not the prior's
+    assert _main("export", root / "prior_init", root / "s1.safetensors", "--stage", "vqvae") == 0
+    assert load_vqvae(root / "s1.safetensors")[1]["init"] == str(root / "prior")
     for k, v in again.denoiser.state_dict().items():
         assert torch.allclose(v, trained.denoiser.state_dict()[k], atol=1e-6), k
     # a resume without the same --init would change the run's schedules: refused, kept

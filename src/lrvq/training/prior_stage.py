@@ -35,6 +35,8 @@ class PriorStage:
         check_dataset(vq_meta, info.name, vqvae_path, hint="train the prior on a VQ-VAE of that dataset",
                       unit=info.unit)
         self.cfg, self.info, self.vqvae_path = cfg, info, str(vqvae_path)
+        # where that stage 1 itself started (``train vqvae --init``), so a forecaster file names it
+        self.vqvae_init = vq_meta.get("init")
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
         self.cfg.model = Config.from_dict(vq_meta["config"]).model
         self.model = LRVQ(vqvae, cfg.prior, vq_meta.get("lambda_xi", 1.0))
@@ -65,4 +67,6 @@ class PriorStage:
     def meta(self) -> dict[str, Any]:
         meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": float(self.model.lambda_xi), "vqvae": self.vqvae_path}
+        if self.vqvae_init is not None:
+            meta["vqvae_init"] = self.vqvae_init
         return meta if self.init is None else {**meta, "init": self.init}
