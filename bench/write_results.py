@@ -21,11 +21,14 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "\"train.scale_range=[0.75,1.33]\" \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     # stage 1: the 240-epoch one of runs/nfl-cpu240 (87.9 CPU-min; log lost with an older machine) trained 120
-    # epochs more from its weights (the log's budget); stage 2: 90 epochs on it; both logs in docs/logs/nfl-init120
-    "nfl": ("docs/logs/nfl-init120", "configs/nfl-cpu.yaml` (stage 1: 240 epochs, 87.9 CPU-min), then `lrvq train vqvae "
+    # epochs more from its weights (37.7 CPU-min, docs/logs/nfl-init120), then 200 more (the log's budget); stage 2:
+    # 90 epochs on it; both logs in docs/logs/nfl-c200-lr1e3
+    "nfl": ("docs/logs/nfl-c200-lr1e3", "configs/nfl-cpu.yaml` (stage 1: 240 epochs, 87.9 CPU-min), then `lrvq train vqvae "
             "--init runs/nfl-cpu240/vqvae/best.safetensors --config configs/nfl-cpu.yaml train.epochs=120 train.lr=3e-4 "
-            "train.out_dir=runs/nfl-init120` (the stage 1 below) and `lrvq train prior --vqvae "
-            "runs/nfl-init120/vqvae/best.safetensors --config configs/nfl-cpu.yaml train.out_dir=runs/nfl-init120"),
+            "train.out_dir=runs/nfl-init120` (37.7 CPU-min), then `lrvq train vqvae --init runs/nfl-init120/vqvae/best.safetensors "
+            "--config configs/nfl-cpu.yaml train.epochs=200 train.lr=1e-3 train.out_dir=runs/nfl-c200-lr1e3` (the stage 1 below) "
+            "and `lrvq train prior --vqvae runs/nfl-c200-lr1e3/vqvae/best.safetensors --config configs/nfl-cpu.yaml "
+            "train.out_dir=runs/nfl-c200-lr1e3"),
     # stage 1 of docs/logs/nba-cle-video240, stage 2 of docs/logs/nba-cle-video240-ep90 (logs kept in docs/logs)
     "nba-cle": ({"vqvae": "docs/logs/nba-cle-video240", "prior": "docs/logs/nba-cle-video240-ep90"},
                 "configs/nba-cle-cpu.yaml"),
@@ -367,9 +370,14 @@ def main() -> None:
             "trained that 240-epoch stage 1 120 epochs more from its weights, with a 90-epoch stage 2 on it (fourth "
             "figure: `lrvq plot --log \"stage 1, 120 epochs from the 240-epoch weights=docs/logs/nfl-init120/vqvae/"
             "log.jsonl\" \"stage 2 (90 epochs)=docs/logs/nfl-init120/prior/log.jsonl\" --output "
-            "docs/img/nfl_init120_curves.png`).", "",
+            "docs/img/nfl_init120_curves.png`), and then 200 more, at two learning rates (fifth figure, the shipped nfl "
+            "at lr 1e-3: `lrvq plot --log \"stage 1, 200 epochs more, lr 1e-3=docs/logs/nfl-c200-lr1e3/vqvae/log.jsonl\" "
+            "\"stage 1, 200 epochs more, lr 3e-4=docs/logs/nfl-c200-lr3e4/vqvae/log.jsonl\" \"stage 2 on lr 1e-3=docs/logs/"
+            "nfl-c200-lr1e3/prior/log.jsonl\" \"stage 2 on lr 3e-4=docs/logs/nfl-c200-lr3e4/prior/log.jsonl\" --output "
+            "docs/img/nfl_c200_curves.png`).", "",
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)",
-            "![NFL stage 2, 90 epochs](img/nfl_stage2_p90_curves.png)", "![NFL, shipped](img/nfl_init120_curves.png)", "",
+            "![NFL stage 2, 90 epochs](img/nfl_stage2_p90_curves.png)", "![NFL, 120 epochs more](img/nfl_init120_curves.png)",
+            "![NFL, 200 epochs more (shipped)](img/nfl_c200_curves.png)", "",
             "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`: 240 epochs of stage 1 and 90 of "
             "stage 2, validation on the held-out DET game) and of the runs it was chosen against on that game "
             "(`lrvq plot --log \"120 epochs (not shipped)=docs/logs/nba-cle-video120/vqvae/log.jsonl\" \"240 epochs "

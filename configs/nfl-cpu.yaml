@@ -11,7 +11,9 @@
 # 20 steps against 0.987/1.795, docs/RECIPE_STUDY.md). 20 reverse steps, chosen on the whole
 # validation split (docs/BENCHMARKS.md). The shipped nfl's stage 1 then trained 120 epochs more from
 # those weights: `lrvq train vqvae --init nfl --config configs/nfl-cpu.yaml train.epochs=120
-# train.lr=3e-4` (37.7 CPU-minutes), with a 90-epoch stage 2 on it (docs/RECIPE_STUDY.md).
+# train.lr=3e-4` (37.7 CPU-minutes), with a 90-epoch stage 2 on it (docs/RECIPE_STUDY.md), then 200
+# more: `lrvq train vqvae --init nfl --config configs/nfl-cpu.yaml train.epochs=200 train.lr=1e-3`
+# (76.1 CPU-minutes), again with a 90-epoch stage 2: the shipped nfl.
 # Stage 2 at 30 epochs had about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
 # weights still ~40% at their initialisation and lost on validation (docs/RECIPE_STUDY.md); for an
 # EMA on so short a run, use prior.ema_warmup: true.
