@@ -191,8 +191,11 @@ def test_export_stage1_of_a_forecaster_trains_a_new_prior(runs, capsys):
 def test_init_starts_a_run_from_trained_weights(runs, capsys):
     """``lrvq train --init``: stage 1 from a forecaster's VQ-VAE, stage 2 from its prior network,
     each with a fresh schedule (at a learning rate of ~0 the weights stay the trained ones); the
-    start is recorded, a resume must name it, and a file without that part is a clear error."""
-    from lrvq.checkpoints import load_forecaster, load_vqvae, read_checkpoint
+    start is recorded by name and content hash, a resume must name the same weights, and a file
+    without that part is a clear error."""
+    import shutil
+
+    from lrvq.checkpoints import file_sha256, load_forecaster, load_vqvae, read_checkpoint
 
     root, csv = runs
     data, still = f"data.dataset=csv:{csv}", ["train.lr=1e-12", "prior.lr=1e-12", "model.reseed_dead=false"]
@@ -201,6 +204,8 @@ def test_init_starts_a_run_from_trained_weights(runs, capsys):
                  data, *TINY, *still) == 0
     vqvae, meta = load_vqvae(root / "vq_init" / "best.safetensors")
     assert meta["init"] == str(root / "prior") and meta["lambda_xi"] == 1.0
+    start_sha = file_sha256(root / "prior" / "best.safetensors")  # the folder's file, not its name
+    assert meta["init_sha256"] == start_sha
     for k, v in vqvae.state_dict().items():
         assert torch.allclose(v, trained.vqvae.state_dict()[k], atol=1e-6), k
     assert _main("train", "prior", "--vqvae", root / "vq_init" / "best.safetensors",
@@ -209,9 +214,12 @@ def test_init_starts_a_run_from_trained_weights(runs, capsys):
     # the forecaster names both starts: its prior's and its stage 1's
     assert again_meta["init"] == str(root / "prior" / "best.safetensors")
     assert again_meta["vqvae_init"] == str(root / "prior")
+    assert again_meta["init_sha256"] == again_meta["vqvae_init_sha256"] == start_sha
     # its stage 1 taken out again carries that stage 1's start, not the prior's
     assert _main("export", root / "prior_init", root / "s1.safetensors", "--stage", "vqvae") == 0
-    assert load_vqvae(root / "s1.safetensors")[1]["init"] == str(root / "prior")
+    s1_meta = load_vqvae(root / "s1.safetensors")[1]
+    assert (s1_meta["init"], s1_meta["init_sha256"]) == (str(root / "prior"), start_sha)
+    assert "vqvae_init" not in s1_meta and "vqvae_init_sha256" not in s1_meta
     for k, v in again.denoiser.state_dict().items():
         assert torch.allclose(v, trained.denoiser.state_dict()[k], atol=1e-6), k
     # a resume without the same --init would change the run's schedules: refused, kept
@@ -220,6 +228,17 @@ def test_init_starts_a_run_from_trained_weights(runs, capsys):
     assert _main("train", "vqvae", "--resume", "--out", root / "vq_init", "--no-progress", data, *TINY, *still) == 2
     assert "--init" in capsys.readouterr().err
     assert read_checkpoint(root / "vq_init" / "last.safetensors")[1]["train_state"] == before
+    # nor with the same name for other weights (a shipped model replaced since the run began)
+    start = root / "start.safetensors"
+    shutil.copy(root / "prior" / "best.safetensors", start)
+    assert _main("train", "vqvae", "--init", start, "--out", root / "vq_named", "--no-progress", data, *TINY, *still) == 0
+    shutil.copy(root / "vq_init" / "best.safetensors", start)
+    before = read_checkpoint(root / "vq_named" / "last.safetensors")[1]["train_state"]
+    capsys.readouterr()
+    assert _main("train", "vqvae", "--resume", "--init", start, "--out", root / "vq_named", "--no-progress",
+                 data, *TINY, *still) == 2
+    assert "other weights" in capsys.readouterr().err
+    assert read_checkpoint(root / "vq_named" / "last.safetensors")[1]["train_state"] == before
     # a stage-1 file has no prior network to start from
     assert _main("train", "prior", "--vqvae", root / "vq" / "best.safetensors", "--init", root / "vq",
                  "--out", root / "prior_bad", "--no-progress", data, *TINY) == 2

@@ -13,6 +13,7 @@ trained networks from a file without importing anything from :mod:`lrvq.training
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -151,10 +152,19 @@ def part_weights(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, tor
     return {"model." + k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
 
 
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes. A run records it beside the name it started from
+    (``init_sha256``), since a name such as a shipped model's or a run folder's may later
+    name other weights."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
 def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[str, Any]:
     """Copy one part of a trained checkpoint into ``module``, for a run that starts from trained
     weights (``lrvq train --init``): ``part="vqvae"`` takes a stage-1 file's VQ-VAE or a
-    forecaster's, ``part="denoiser"`` a forecaster's prior network. Returns the file's metadata.
+    forecaster's, ``part="denoiser"`` a forecaster's prior network. Returns the file's metadata, with the file's SHA-256 added under
+    ``init_sha256`` (it replaces any such key the file itself carried).
     ``path`` may name a shipped model. Weights of another architecture are a clear error
     (:func:`load_model_weights`)."""
     from lrvq.weights import resolve_checkpoint
@@ -168,7 +178,7 @@ def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[s
         wanted = "a stage-1 (vqvae) or stage-2 (prior) checkpoint" if part == "vqvae" else "a stage-2 (prior) checkpoint"
         raise ValueError(f"{path}: not {wanted} (stage={stage!r}), so it has no {part} weights to start from")
     load_model_weights(module, part_weights(tensors, prefix), path)
-    return meta
+    return {**meta, "init_sha256": file_sha256(path)}
 
 
 def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:

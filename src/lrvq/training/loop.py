@@ -178,6 +178,9 @@ def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
     old_init, new_init = saved_meta.get("init"), new_meta.get("init")  # a warm start skips stage 1's ramps
     if not _same_file(old_init, new_init):
         changes.append(f"--init: {old_init} -> {new_init}")
+    elif None not in (old_sha := saved_meta.get("init_sha256"), new_sha := new_meta.get("init_sha256")) and old_sha != new_sha:
+        # the same name, other weights (a shipped model replaced since): its lambda_xi may differ too
+        changes.append(f"--init {new_init}: other weights (sha256 {old_sha[:12]} -> {new_sha[:12]})")
     return changes
 
 

@@ -36,16 +36,16 @@ class PriorStage:
                       unit=info.unit)
         self.cfg, self.info, self.vqvae_path = cfg, info, str(vqvae_path)
         # where that stage 1 itself started (``train vqvae --init``), so a forecaster file names it
-        self.vqvae_init = vq_meta.get("init")
+        self.vqvae_init = {k: vq_meta[k] for k in ("init", "init_sha256") if k in vq_meta}
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
         self.cfg.model = Config.from_dict(vq_meta["config"]).model
         self.model = LRVQ(vqvae, cfg.prior, vq_meta.get("lambda_xi", 1.0))
-        self.init = None
+        self.init = {}
         if init is not None:
             from lrvq.checkpoints import init_weights
 
-            init_weights(self.model.denoiser, init, "denoiser")
-            self.init = str(init)
+            sha = init_weights(self.model.denoiser, init, "denoiser")["init_sha256"]
+            self.init = {"init": str(init), "init_sha256": sha}
 
     def settings(self) -> LoopSettings:
         t, p = self.cfg.train, self.cfg.prior
@@ -67,6 +67,5 @@ class PriorStage:
     def meta(self) -> dict[str, Any]:
         meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": float(self.model.lambda_xi), "vqvae": self.vqvae_path}
-        if self.vqvae_init is not None:
-            meta["vqvae_init"] = self.vqvae_init
-        return meta if self.init is None else {**meta, "init": self.init}
+        meta.update({"vqvae_" + k: v for k, v in self.vqvae_init.items()})  # vqvae_init, vqvae_init_sha256
+        return {**meta, **self.init}

@@ -36,12 +36,13 @@ class VQVAEStage:
         self.model = VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
         self.lambda_xi = 0.0
         self.reached = 0.0  # the progress a resumed run had reached by its own length (on_resume)
-        self.init, self.init_lambda_xi = None, None
+        self.init, self.init_sha256, self.init_lambda_xi = None, None, None
         if init is not None:
             from lrvq.checkpoints import init_weights
 
             meta = init_weights(self.model, init, "vqvae")
-            self.init, self.init_lambda_xi = str(init), float(meta.get("lambda_xi", 1.0))
+            self.init, self.init_sha256 = str(init), meta["init_sha256"]
+            self.init_lambda_xi = float(meta.get("lambda_xi", 1.0))
 
     def settings(self) -> LoopSettings:
         t = self.cfg.train
@@ -139,5 +140,5 @@ class VQVAEStage:
     def meta(self) -> dict[str, Any]:
         meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": self.lambda_xi}
-        return meta if self.init is None else {**meta, "init": self.init}
+        return meta if self.init is None else {**meta, "init": self.init, "init_sha256": self.init_sha256}
 

@@ -59,16 +59,16 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     model = {k: v for k, v in tensors.items() if k.startswith("model.")}
     if not model:
         raise ValueError(f"{source}: checkpoint has no model weights")
-    have, stage1_init = meta.get("stage"), meta.get("vqvae_init")
+    have = meta.get("stage")
+    stage1_init = {k[len("vqvae_"):]: meta[k] for k in ("vqvae_init", "vqvae_init_sha256") if k in meta}
     meta = {k: v for k, v in meta.items() if k not in ("optimizer", "rng")}
     if stage is not None and stage != have:
         if (stage, have) != ("vqvae", "prior"):
             raise ValueError(f"{source}: a stage-{have!r} checkpoint holds no {stage} stage to export")
         model = part_weights(model, "model.vqvae.")
         # the stage 1's own start (if any) becomes the extract's start; the prior's is not its own
-        meta = {k: v for k, v in meta.items() if k not in ("train_state", "vqvae", "init", "vqvae_init")}
-        if stage1_init is not None:
-            meta["init"] = stage1_init
+        dropped = ("train_state", "vqvae", "init", "init_sha256", "vqvae_init", "vqvae_init_sha256")
+        meta = {k: v for k, v in meta.items() if k not in dropped} | stage1_init
         meta["stage"] = "vqvae"
     # float32 means float32 even from a float16 file (the values are exact either way)
     model = {k: (v.half() if half else v.float()) if v.is_floating_point() else v for k, v in model.items()}
