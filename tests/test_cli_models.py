@@ -260,6 +260,21 @@ def test_plots(runs):
     assert curves.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_plot_log_labels_may_hold_equals_signs_and_must_differ(runs, capsys):
+    """``--log LABEL=LOG``: the path is the first existing file named after an "=", so a label
+    such as "lr=1e-3" works; two logs under one label would overwrite each other's curves."""
+    root, _ = runs
+    log = root / "vq" / "log.jsonl"
+    curves = root / "eq.png"
+    assert _main("plot", "--log", f"lr=1e-3={log}", f"lr=3e-4={root / 'prior' / 'log.jsonl'}", "--output", curves) == 0
+    assert curves.read_bytes()[:4] == b"\x89PNG"
+    capsys.readouterr()
+    assert _main("plot", "--log", f"run={log}", f"run={root / 'prior' / 'log.jsonl'}", "--output", root / "dup.png") == 2
+    assert "more than one log labelled 'run'" in capsys.readouterr().err and not (root / "dup.png").exists()
+    assert _main("plot", "--log", f"a=b={root / 'missing.jsonl'}", "--output", root / "miss.png") == 2
+    assert "b=" in capsys.readouterr().err  # no file named after either "=": the first one splits
+
+
 def test_plot_bad_scene_index(runs, capsys):
     root, _ = runs
     assert _main("plot", "--checkpoint", root / "prior", "--scene", 999, "--output", root / "x.png") == 2

@@ -490,6 +490,21 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_run_plot)
 
 
+def _log_spec(item: str) -> tuple[str, str]:
+    """``LABEL=LOG.jsonl`` as (label, path), or a bare path labelled by its run folder. A label
+    may hold "=" itself ("lr=1e-3=run/log.jsonl"): the path is what follows the first "=" after
+    which an existing file is named (else the first "=", and reading it names the missing file)."""
+    from pathlib import Path
+
+    if "=" not in item or Path(item).is_file():
+        return Path(item).parent.name, item
+    for i, ch in enumerate(item):
+        if ch == "=" and Path(item[i + 1:]).is_file():
+            return item[:i], item[i + 1:]
+    label, log = item.split("=", 1)
+    return label, log
+
+
 def _run_plot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -499,10 +514,14 @@ def _run_plot(args: argparse.Namespace) -> int:
     from lrvq.files import check_output
 
     args.output = str(plots.png_path(args.output))
-    check_output(args.output, inputs=[item.split("=", 1)[-1] for item in args.log or []])
-    if args.log:
-        logs = dict(item.split("=", 1) if "=" in item else (Path(item).parent.name, item) for item in args.log)
-        print(f"learning curves -> {plots.plot_curves(logs, args.output)}")
+    specs = [_log_spec(item) for item in args.log or []]
+    check_output(args.output, inputs=[log for _, log in specs])
+    if specs:
+        labels = [label for label, _ in specs]
+        twice = sorted({label for label in labels if labels.count(label) > 1})
+        if twice:
+            raise UsageError(f"--log: more than one log labelled {', '.join(map(repr, twice))}; give each its own LABEL=")
+        print(f"learning curves -> {plots.plot_curves(dict(specs), args.output)}")
         return 0
     if not args.checkpoint:
         raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
