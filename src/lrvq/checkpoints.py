@@ -163,8 +163,8 @@ def file_sha256(path: str | Path) -> str:
 def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[str, Any]:
     """Copy one part of a trained checkpoint into ``module``, for a run that starts from trained
     weights (``lrvq train --init``): ``part="vqvae"`` takes a stage-1 file's VQ-VAE or a
-    forecaster's, ``part="denoiser"`` a forecaster's prior network. Returns the file's metadata, with the file's SHA-256 added under
-    ``init_sha256`` (it replaces any such key the file itself carried).
+    forecaster's, ``part="denoiser"`` a forecaster's prior network. Returns the file's metadata
+    with the file's SHA-256 under ``init_sha256`` (replacing any such key the file carried).
     ``path`` may name a shipped model. Weights of another architecture are a clear error
     (:func:`load_model_weights`)."""
     from lrvq.weights import resolve_checkpoint
