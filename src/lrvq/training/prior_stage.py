@@ -40,12 +40,12 @@ class PriorStage:
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
         self.cfg.model = Config.from_dict(vq_meta["config"]).model
         self.model = LRVQ(vqvae, cfg.prior, vq_meta.get("lambda_xi", 1.0))
-        self.init = {}
+        self.init, self.init_sha256 = None, None
         if init is not None:
             from lrvq.checkpoints import init_weights
 
-            sha = init_weights(self.model.denoiser, init, "denoiser")["init_sha256"]
-            self.init = {"init": str(init), "init_sha256": sha}
+            meta = init_weights(self.model.denoiser, init, "denoiser")
+            self.init, self.init_sha256 = str(init), meta["init_sha256"]
 
     def settings(self) -> LoopSettings:
         t, p = self.cfg.train, self.cfg.prior
@@ -68,4 +68,4 @@ class PriorStage:
         meta = {"stage": self.name, "config": self.cfg.to_dict(), "info": asdict(self.info),
                 "lambda_xi": float(self.model.lambda_xi), "vqvae": self.vqvae_path}
         meta.update({"vqvae_" + k: v for k, v in self.vqvae_init.items()})  # vqvae_init, vqvae_init_sha256
-        return {**meta, **self.init}
+        return meta if self.init is None else {**meta, "init": self.init, "init_sha256": self.init_sha256}
