@@ -3,12 +3,14 @@
 Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the first
 ``--scenes`` validation scenes of a dataset, for each model and each number of reverse steps:
 
-    python bench/compare_on_val.py sdd runs/sdd-cpu/prior/best.safetensors --steps 10 20 \\
-        --out docs/results/sdd_candidates_val.json
-    python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors \\
-        --val-by video --scenes 100000      # two runs trained with data.val_by=video
-    python bench/compare_on_val.py sdd --val-by video --scenes 100000 --steps 20 \\
+    python bench/compare_on_val.py sdd runs/sdd-aux1/prior/best.safetensors --steps 10 20 \\
+        --scenes 100000 --out val.json
+    python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors
+    python bench/compare_on_val.py sdd --scenes 100000 --steps 20 \\
         --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
+
+The dataset and the validation split's carving (``data.val_by``) are the models' own: models
+trained on different fit splits cannot share a validation split and are refused together.
 """
 
 from __future__ import annotations
@@ -27,17 +29,36 @@ import torch  # noqa: E402
 import lrvq  # noqa: E402
 
 
+def validation_of(models: dict, dataset: str | None, val_by: str | None) -> tuple[str, str]:
+    """The (dataset, val_by) of the split every model can be scored on: each model's own, which
+    must agree between models and with what was asked (a model trained on "ethucy:hotel" or on a
+    fit split carved by scenes would otherwise be scored on its own training scenes)."""
+    own = {name: (m.dataset, m.meta["config"]["data"].get("val_by", "scene")) for name, m in models.items()}
+    if len(set(own.values())) > 1:
+        raise ValueError("the models were trained on different fit splits, so no validation split is held out "
+                         "from all of them: " + ", ".join(f"{n}: {d} (val_by={v})" for n, (d, v) in own.items()))
+    (own_dataset, own_val_by), = set(own.values())
+    if dataset is not None and dataset != own_dataset:
+        raise ValueError(f"--dataset {dataset}: the models were trained on {own_dataset}")
+    if val_by is not None and val_by != own_val_by:
+        raise ValueError(f"--val-by {val_by}: the models' validation split is carved with val_by={own_val_by}; "
+                         f"another carving would score them on scenes they trained on")
+    return own_dataset, own_val_by
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
-    ap.add_argument("--dataset", default="sdd")
+    ap.add_argument("--dataset", default=None,
+                    help="default: the models' own (they must share one); another is refused")
     ap.add_argument("--scenes", type=int, default=200, help="first N validation scenes")
     ap.add_argument("--steps", type=int, nargs="+", default=[10, 20])
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--select", default="kmeans")
-    ap.add_argument("--val-by", default="scene", choices=("scene", "video"),
-                    help="validation carved by whole scenes or whole videos / games; compare only "
-                         "models trained on the matching fit split")
+    ap.add_argument("--val-by", default=None, choices=("scene", "video"),
+                    help="validation carved by whole scenes or whole videos / games (default: the "
+                         "models' own; a model trained on another fit split is refused, as its "
+                         "validation scenes would include its training scenes)")
     ap.add_argument("--temperatures", type=float, nargs="+", default=[1.0],
                     help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
@@ -47,11 +68,15 @@ def main() -> None:
     if any(t <= 0 for t in args.temperatures):
         ap.error("--temperatures must be positive")
     torch.set_num_threads(args.threads)
+    models = {name: lrvq.load(name) for name in args.models}
+    try:
+        args.dataset, args.val_by = validation_of(models, args.dataset, args.val_by)
+    except ValueError as e:
+        ap.error(str(e))
     val = lrvq.load_dataset(args.dataset, "val", val_by=args.val_by)
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
-    for name in args.models:
-        model = lrvq.load(name)
+    for name, model in models.items():
         for temperature in args.temperatures:
             model.model.sample_temperature = temperature
             for steps in args.steps:

@@ -141,6 +141,37 @@ def test_evaluate_with_diagnostics_adds_prior_and_reconstruction(eth):
     assert "prior code accuracy" in r.summary
 
 
+def _as_dataset(sset, name, unit):
+    """The synthetic scenes relabelled as another dataset's (same shapes, so only the label differs)."""
+    import dataclasses
+
+    from lrvq.data.batch import SceneSet
+
+    info = dataclasses.replace(sset.info, name=name, unit=unit)
+    return SceneSet(dataclasses.replace(sset.scenes, info=info), sset.split)
+
+
+def test_evaluate_refuses_another_datasets_scenes(eth):
+    sset = scenes(4)
+    # SDD's shapes (8 past, 12 future) fit the eth model: only the dataset check stops it
+    with pytest.raises(ValueError, match=r"trained on ethucy:eth \(unit m\), not on sdd \(unit px\).*allow_other_dataset"):
+        lrvq.evaluate(eth, _as_dataset(sset, "sdd", "px"), **SMALL)
+    with pytest.raises(ValueError, match="not on sdd"):
+        lrvq.evaluate_selections(eth, _as_dataset(sset, "sdd", "px"), selects=("kmeans",), **SMALL)
+    # a known dataset of the same unit is refused too (another scene layout, rate or task)
+    with pytest.raises(ValueError, match="not on nba-cle"):
+        lrvq.evaluate(eth, _as_dataset(sset, "nba-cle", "m"), **SMALL)
+    # scenes of no known dataset: refused only in another unit
+    with pytest.raises(ValueError, match="not on mine"):
+        lrvq.evaluate(eth, _as_dataset(sset, "mine", "px"), **SMALL)
+    ok = lrvq.evaluate(eth, _as_dataset(sset, "mine", "m"), **SMALL)
+    same_family = lrvq.evaluate(eth, _as_dataset(sset, "ethucy:hotel", "m"), **SMALL)
+    assert ok.horizons == same_family.horizons == lrvq.evaluate(eth, sset, **SMALL).horizons
+    with pytest.warns(UserWarning, match="not on sdd"):
+        allowed = lrvq.evaluate(eth, _as_dataset(sset, "sdd", "px"), allow_other_dataset=True, **SMALL)
+    assert allowed.num_agents == ok.num_agents
+
+
 def test_baselines_behind_the_same_call():
     sset = scenes(12)
     cv = lrvq.evaluate("cv", sset, k=20)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lrvq.rng import SceneRNG
-from lrvq.checkpoints import info_from_dict, load_forecaster
+from lrvq.checkpoints import check_dataset, dataset_family, info_from_dict, load_forecaster
 from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation import model_report
@@ -309,6 +309,24 @@ class Results:
         return self.table()
 
 
+def _check_scenes(model: Forecaster, scenes: SceneSet, allow: bool) -> None:
+    """Refuse to score a forecaster on another dataset's scenes (``allow``: a warning instead).
+
+    A known dataset of another family (an SDD model on NBA scenes) is refused even when the shapes
+    happen to fit; scenes of no known dataset (a user's own tracks, synthetic scenes) only when
+    their unit differs from the model's. The CLI makes the same check before loading the data."""
+    name = scenes.info.name
+    if dataset_family(name) == dataset_family(model.dataset):
+        return
+    try:
+        lrvq_data.dataset_info(name)
+    except Exception:  # not a known spec: the model's unit is all there is to check
+        if scenes.info.unit == model.unit:
+            return
+    check_dataset(model.meta, name, model.source, allow=allow, unit=scenes.info.unit,
+                  hint="pass allow_other_dataset=True to score it anyway")
+
+
 def evaluate(
     model: Forecaster | str | Any,
     scenes: SceneSet,
@@ -327,6 +345,7 @@ def evaluate(
     dataset: str | None = None,
     extra: dict[str, Any] | None = None,
     resume: str | Path | None = None,
+    allow_other_dataset: bool = False,
 ) -> Results:
     """Score ``model`` on ``scenes``: per-agent and joint minADE/minFDE at every horizon.
 
@@ -341,12 +360,14 @@ def evaluate(
     (default: the scenes' dataset); ``extra`` is recorded in ``Results.extra``. ``resume``: a
     progress file, saved after every batch; a killed run given the same file continues where it
     stopped, with the numbers of an uninterrupted run (it refuses a file of another evaluation,
-    and stays when the run ends: delete it once the results are saved).
+    and stays when the run ends: delete it once the results are saved). A forecaster is refused on
+    the scenes of another dataset than its own (``allow_other_dataset``: a warning instead).
     """
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
     extra = dict(extra or {})
     if isinstance(model, Forecaster):
+        _check_scenes(model, scenes, allow_other_dataset)
         predictor = model.predictor(samples, select, steps)
         method = f"lrvq {samples}->{k} {select}" if select != "none" else f"lrvq N=K={k}"
         record = evaluate_predictor(
@@ -400,6 +421,7 @@ def evaluate_selections(
     dataset: str | None = None,
     extra: dict[str, Any] | None = None,
     resume: str | Path | None = None,
+    allow_other_dataset: bool = False,
 ) -> list[Results]:
     """Score several N -> K selections of **one** draw of ``samples`` guesses per batch: one
     :class:`Results` per method of ``selects``, in order.
@@ -409,12 +431,13 @@ def evaluate_selections(
     alone (each reduction has its own seeded stream). Joint metrics are ``None`` for methods
     that are not scene-coherent (``kmeans``). ``none`` (N = K) is its own draw: use
     :func:`evaluate`. ``extra["seconds"]`` is the time of the shared draw. ``resume``: a
-    progress file, as in :func:`evaluate`.
+    progress file, and ``allow_other_dataset``, as in :func:`evaluate`.
     """
     if not isinstance(model, Forecaster):
         raise TypeError(f"evaluate_selections needs a Forecaster (lrvq.load), got {type(model).__name__}")
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    _check_scenes(model, scenes, allow_other_dataset)
     selects = parse_selects(selects)
     predictor = ForecastPredictor(model.model, samples, selects, steps)
     records = evaluate_modes(

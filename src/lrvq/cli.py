@@ -242,10 +242,11 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
-                                        dataset=dataset, extra={"limit": limit}, resume=resume)
+                                        dataset=dataset, extra={"limit": limit}, resume=resume,
+                                        allow_other_dataset=allow_other_dataset)
     return lrvq.evaluate(forecaster, scenes, k, samples, select, steps, seed, batch_size=batch_size,
                          progress=progress, diagnostics=True, dataset=dataset, extra={"limit": limit},
-                         resume=resume)
+                         resume=resume, allow_other_dataset=allow_other_dataset)
 
 
 # --------------------------------------------------------------------------- data

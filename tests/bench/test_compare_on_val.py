@@ -1,0 +1,48 @@
+"""bench/compare_on_val.py: the validation split is the models' own, never one they trained on."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import lrvq
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "bench" / "compare_on_val.py"
+
+
+@pytest.fixture(scope="module")
+def compare():
+    spec = importlib.util.spec_from_file_location("compare_on_val", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    # sdd: data.val_by=video; nfl: val_by=scene; ethucy-eth and -hotel: one family, other fit splits
+    return {n: lrvq.load(n) for n in ("sdd", "nfl", "ethucy-eth", "ethucy-hotel")}
+
+
+def test_dataset_and_carving_come_from_the_models(compare, shipped):
+    assert compare.validation_of({"sdd": shipped["sdd"]}, None, None) == ("sdd", "video")
+    assert compare.validation_of({"nfl": shipped["nfl"]}, "nfl", "scene") == ("nfl", "scene")
+
+
+def test_other_splits_are_refused(compare, shipped):
+    with pytest.raises(ValueError, match="--val-by scene: .*val_by=video"):
+        compare.validation_of({"sdd": shipped["sdd"]}, None, "scene")  # its training videos' scenes
+    with pytest.raises(ValueError, match="--dataset nba-cle: the models were trained on sdd"):
+        compare.validation_of({"sdd": shipped["sdd"]}, "nba-cle", None)
+    with pytest.raises(ValueError, match="different fit splits.*ethucy:eth.*ethucy:hotel"):
+        compare.validation_of({"a": shipped["ethucy-eth"], "b": shipped["ethucy-hotel"]}, None, None)
+
+
+def test_the_script_stops_before_scoring(tmp_path):
+    out = tmp_path / "val.json"
+    r = subprocess.run([sys.executable, str(SCRIPT), "sdd", "nfl", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "different fit splits" in r.stderr and not out.exists()
