@@ -275,6 +275,22 @@ def test_plot_log_labels_may_hold_equals_signs_and_must_differ(runs, capsys):
     assert "b=" in capsys.readouterr().err  # no file named after either "=": the first one splits
 
 
+def test_plot_log_metric_picks_the_validation_keys(runs, capsys):
+    """``--metric``: priors of different prior.aux_weight are compared by a key whose scale does not
+    depend on it (val_acc_masked); a log without the key is an error, not an empty curve."""
+    root, _ = runs
+    prior, vq = root / "prior" / "log.jsonl", root / "vq" / "log.jsonl"
+    curves = root / "acc.png"
+    assert _main("plot", "--log", f"p={prior}", "--metric", "val_acc_masked", "--output", curves) == 0
+    assert curves.read_bytes()[:4] == b"\x89PNG"
+    capsys.readouterr()
+    assert _main("plot", "--log", f"p={prior}", f"v={vq}", "--metric", "val_acc_masked", "--output", root / "m.png") == 2
+    err = capsys.readouterr().err
+    assert "no val_acc_masked in this log" in err and "val_recon_ade" in err and not (root / "m.png").exists()
+    assert _main("plot", "--metric", "val_loss", "--output", root / "n.png") == 2
+    assert "--metric is for learning curves" in capsys.readouterr().err
+
+
 def test_plot_bad_scene_index(runs, capsys):
     root, _ = runs
     assert _main("plot", "--checkpoint", root / "prior", "--scene", 999, "--output", root / "x.png") == 2

@@ -482,6 +482,9 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", help="stage-2 checkpoint, run folder or shipped name (scene plot)")
     p.add_argument("--scene", type=int, nargs="+", default=[0], help="scene index(es) in the split")
     p.add_argument("--log", nargs="+", metavar="LABEL=LOG.jsonl", help="learning curves instead of a scene")
+    p.add_argument("--metric", nargs="+", metavar="KEY", default=(),
+                   help="with --log: the validation keys to draw (default: val_recon_ade, val_loss; e.g. "
+                        "val_acc_masked, which unlike val_loss does not change scale with prior.aux_weight)")
     p.add_argument("--k", type=_positive_int, default=20)
     p.add_argument("--samples", type=_positive_int, default=200)
     p.add_argument("--select", default="kmeans", type=_select)
@@ -522,8 +525,10 @@ def _run_plot(args: argparse.Namespace) -> int:
         twice = sorted({label for label in labels if labels.count(label) > 1})
         if twice:
             raise UsageError(f"--log: more than one log labelled {', '.join(map(repr, twice))}; give each its own LABEL=")
-        print(f"learning curves -> {plots.plot_curves(dict(specs), args.output)}")
+        print(f"learning curves -> {plots.plot_curves(dict(specs), args.output, tuple(args.metric))}")
         return 0
+    if args.metric:
+        raise UsageError("--metric is for learning curves: give --log as well")
     if not args.checkpoint:
         raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
     import lrvq
