@@ -38,9 +38,15 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "--config configs/nfl-cpu.yaml train.epochs=200 train.lr=1e-3 train.out_dir=runs/nfl-c200-lr1e3` (the stage 1 below) "
             "and `lrvq train prior --vqvae runs/nfl-c200-lr1e3/vqvae/best.safetensors --config configs/nfl-cpu.yaml "
             "train.out_dir=runs/nfl-c200-lr1e3"),
-    # stage 1 of docs/logs/nba-cle-video240, stage 2 of docs/logs/nba-cle-video240-ep90 (logs kept in docs/logs)
-    "nba-cle": ({"vqvae": "docs/logs/nba-cle-video240", "prior": "docs/logs/nba-cle-video240-ep90"},
-                "configs/nba-cle-cpu.yaml"),
+    # stage 1: the 240-epoch one of docs/logs/nba-cle-video240 (86.6 CPU-min) trained 150 epochs more from its
+    # weights (docs/logs/nba-cle-c150-lr1e3, the log's budget); stage 2 with prior.aux_weight=1 on it
+    # (docs/logs/nba-cle-c150-aux1)
+    "nba-cle": ({"vqvae": "docs/logs/nba-cle-c150-lr1e3", "prior": "docs/logs/nba-cle-c150-aux1"},
+                "configs/nba-cle-cpu.yaml` (stage 1: 240 epochs, 86.6 CPU-min), then `lrvq train vqvae --init "
+                "runs/nba-cle-video240/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml train.epochs=150 "
+                "train.lr=1e-3 train.out_dir=runs/nba-cle-c150-lr1e3` (the stage 1 below) and `lrvq train prior --vqvae "
+                "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 "
+                "train.out_dir=runs/nba-cle-c150-aux1"),
     "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -387,7 +393,7 @@ def main() -> None:
             "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)",
             "![NFL stage 2, 90 epochs](img/nfl_stage2_p90_curves.png)", "![NFL, 120 epochs more](img/nfl_init120_curves.png)",
             "![NFL, 200 epochs more (shipped)](img/nfl_c200_curves.png)", "",
-            "Learning curves of the shipped nba-cle model (`configs/nba-cle-cpu.yaml`: 240 epochs of stage 1 and 90 of "
+            "Learning curves of the nba-cle model shipped before the restart below (`configs/nba-cle-cpu.yaml`: 240 epochs of stage 1 and 90 of "
             "stage 2, validation on the held-out DET game) and of the runs it was chosen against on that game "
             "(`lrvq plot --log \"120 epochs (not shipped)=docs/logs/nba-cle-video120/vqvae/log.jsonl\" \"240 epochs "
             "(shipped nba-cle)=docs/logs/nba-cle-video240/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`; "
@@ -395,7 +401,15 @@ def main() -> None:
             "rotated 180 deg (not shipped)=docs/logs/nba-cle-video240-rot180/prior/log.jsonl\" \"90 epochs (shipped "
             "nba-cle)=docs/logs/nba-cle-video240-ep90/prior/log.jsonl\" --output docs/img/nba-cle_stage2_curves.png`, "
             "all three on the 240-epoch stage 1; docs/logs/README.md):", "",
-            "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", ""]
+            "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", "",
+            "The shipped nba-cle's stage 1 is that 240-epoch run trained 150 epochs more from its weights at the peak "
+            "learning rate (`lrvq plot --log \"restart from epoch 240, lr 1e-3=docs/logs/nba-cle-c150-lr1e3/vqvae/log.jsonl\" "
+            "\"resumed 240 -> 360=docs/logs/nba-cle-video360/vqvae/log.jsonl\" --output docs/img/nba-cle_c150_curves.png`), "
+            "and its prior has a heavier x0 loss (`prior.aux_weight=1`; masked-code accuracy on the held-out game, "
+            "`lrvq plot --log ... --metric val_acc_masked --output docs/img/nba-cle_aux_curves.png`, the command in "
+            "docs/RECIPE_STUDY.md, nba-cle, decision 6):", "",
+            "![nba-cle stage 1 restarted](img/nba-cle_c150_curves.png)",
+            "![nba-cle priors with a heavier x0 loss](img/nba-cle_aux_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
