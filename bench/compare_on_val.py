@@ -29,21 +29,27 @@ import torch  # noqa: E402
 import lrvq  # noqa: E402
 
 
-def validation_of(models: dict, dataset: str | None, val_by: str | None) -> tuple[str, str]:
-    """The (dataset, val_by) of the split every model can be scored on: each model's own, which
-    must agree between models and with what was asked (a model trained on "ethucy:hotel" or on a
-    fit split carved by scenes would otherwise be scored on its own training scenes)."""
-    own = {name: (m.dataset, m.meta["config"]["data"].get("val_by", "scene")) for name, m in models.items()}
-    if len(set(own.values())) > 1:
+def validation_of(models: dict, dataset: str | None, val_by: str | None) -> dict:
+    """How to carve the validation split every model can be scored on: each model's own (dataset,
+    val_by, val_fraction, split_seed), which must agree between models and with what was asked (a
+    model trained on "ethucy:hotel", on a fit split carved by scenes or with another split seed would
+    otherwise be scored on scenes it trained on). -> keyword arguments of ``lrvq.load_dataset``."""
+    def own(m) -> tuple:
+        data = m.meta["config"]["data"]
+        return (m.dataset, data.get("val_by", "scene"), data.get("val_fraction", 0.1), data.get("split_seed", 0))
+
+    splits = {name: own(m) for name, m in models.items()}
+    if len(set(splits.values())) > 1:
         raise ValueError("the models were trained on different fit splits, so no validation split is held out "
-                         "from all of them: " + ", ".join(f"{n}: {d} (val_by={v})" for n, (d, v) in own.items()))
-    (own_dataset, own_val_by), = set(own.values())
+                         "from all of them: " + ", ".join(f"{n}: {d} (val_by={v}, val_fraction={f}, split_seed={s})"
+                                                         for n, (d, v, f, s) in splits.items()))
+    (own_dataset, own_val_by, val_fraction, split_seed), = set(splits.values())
     if dataset is not None and dataset != own_dataset:
         raise ValueError(f"--dataset {dataset}: the models were trained on {own_dataset}")
     if val_by is not None and val_by != own_val_by:
         raise ValueError(f"--val-by {val_by}: the models' validation split is carved with val_by={own_val_by}; "
                          f"another carving would score them on scenes they trained on")
-    return own_dataset, own_val_by
+    return {"dataset": own_dataset, "val_by": own_val_by, "val_fraction": val_fraction, "split_seed": split_seed}
 
 
 def main() -> None:
@@ -70,10 +76,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
     try:
-        args.dataset, args.val_by = validation_of(models, args.dataset, args.val_by)
+        split = validation_of(models, args.dataset, args.val_by)
     except ValueError as e:
         ap.error(str(e))
-    val = lrvq.load_dataset(args.dataset, "val", val_by=args.val_by)
+    args.dataset, args.val_by = split["dataset"], split["val_by"]
+    val = lrvq.load_dataset(split.pop("dataset"), "val", **split)
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name, model in models.items():

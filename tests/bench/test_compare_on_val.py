@@ -1,5 +1,6 @@
 """bench/compare_on_val.py: the validation split is the models' own, never one they trained on."""
 
+import copy
 import importlib.util
 import subprocess
 import sys
@@ -28,8 +29,12 @@ def shipped():
 
 
 def test_dataset_and_carving_come_from_the_models(compare, shipped):
-    assert compare.validation_of({"sdd": shipped["sdd"]}, None, None) == ("sdd", "video")
-    assert compare.validation_of({"nfl": shipped["nfl"]}, "nfl", "scene") == ("nfl", "scene")
+    split = dict(val_fraction=0.1, split_seed=0)
+    assert compare.validation_of({"sdd": shipped["sdd"]}, None, None) == dict(dataset="sdd", val_by="video", **split)
+    assert compare.validation_of({"nfl": shipped["nfl"]}, "nfl", "scene") == dict(dataset="nfl", val_by="scene", **split)
+    # a checkpoint written before data.val_by existed was carved by scenes
+    assert "val_by" not in shipped["ethucy-eth"].meta["config"]["data"]
+    assert compare.validation_of({"eth": shipped["ethucy-eth"]}, None, "scene")["val_by"] == "scene"
 
 
 def test_other_splits_are_refused(compare, shipped):
@@ -39,6 +44,11 @@ def test_other_splits_are_refused(compare, shipped):
         compare.validation_of({"sdd": shipped["sdd"]}, "nba-cle", None)
     with pytest.raises(ValueError, match="different fit splits.*ethucy:eth.*ethucy:hotel"):
         compare.validation_of({"a": shipped["ethucy-eth"], "b": shipped["ethucy-hotel"]}, None, None)
+    other_seed = copy.copy(shipped["sdd"])
+    other_seed.meta = copy.deepcopy(other_seed.meta)
+    other_seed.meta["config"]["data"]["split_seed"] = 1
+    with pytest.raises(ValueError, match="different fit splits.*split_seed=1"):
+        compare.validation_of({"sdd": shipped["sdd"], "seed1": other_seed}, None, None)
 
 
 def test_the_script_stops_before_scoring(tmp_path):

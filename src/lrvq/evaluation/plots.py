@@ -79,13 +79,13 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, 
 
     ``keys``: the validation fields to draw (default: ``val_recon_ade`` and ``val_loss``, those a
     log has); a log holding none of the keys asked for is an error naming the keys it has."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for label, log in logs.items():
-        rows = _read_log(log)
+    runs = {label: (log, _read_log(log)) for label, log in logs.items()}  # every log checked before drawing
+    for log, rows in runs.values():
         if keys and not any(k in r for r in rows for k in keys):
-            plt.close(fig)
             have = sorted({k for r in rows for k in r if k.startswith("val")})
             raise ValueError(f"{log}: no {' or '.join(keys)} in this log (its validation keys: {', '.join(have) or 'none'})")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for label, (_, rows) in runs.items():
         epochs = [r["epoch"] for r in rows]
         axes[0].plot(epochs, [r["train_loss"] for r in rows], label=label)
         val_keys = keys or tuple(k for k in ("val_recon_ade", "val_loss") if any(k in r for r in rows))
