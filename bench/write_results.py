@@ -51,8 +51,12 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
-    "ethucy-hotel": ("runs/ethucy-hotel-cpu",
-                     "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2"),
+    # stage 1 of runs/ethucy-hotel-cpu (its log lost with an older machine), stage 2 with prior.aux_weight=1 (trained on
+    # that stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-hotel-aux1
+    "ethucy-hotel": ({"vqvae": "runs/ethucy-hotel-cpu", "prior": "docs/logs/ethucy-hotel-aux1"},
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2`, "
+                     "then `lrvq train prior --vqvae <its stage 1> --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
+                     "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0"),
     # stage 1 of runs/ethucy-univ-cpu (its log lost with an older machine), stage 2 (60 epochs, trained on that
     # stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-univ-p60
     "ethucy-univ": ({"vqvae": "runs/ethucy-univ-cpu", "prior": "docs/logs/ethucy-univ-p60"},
