@@ -73,6 +73,19 @@ def test_evaluate_progress_file_is_used_then_removed(fake_data, tmp_path, capsys
     assert "progress file" in capsys.readouterr().err
 
 
+def test_evaluate_refuses_a_model_in_another_unit(fake_data, tmp_path, capsys):
+    """"toy" is no known dataset, so only its unit (px) can be checked against the model's (m):
+    the metre model is refused there, and --allow-other-dataset scores it with a warning."""
+    out = tmp_path / "r.json"
+    args = ["evaluate", "--checkpoint", "ethucy-eth", "--dataset", "toy", "--samples", "4", "--k", "2",
+            "--steps", "2", "--no-progress", "-o", str(out)]
+    assert cli.main(args) == 2
+    assert "not on toy (unit px)" in capsys.readouterr().err and not out.exists()
+    with pytest.warns(UserWarning, match="not on toy"):
+        assert cli.main(args + ["--allow-other-dataset"]) == 0
+    assert json.loads(out.read_text())["num_agents"] == 8
+
+
 def test_data_errors_are_one_line_exit_2(fake_data, capsys):
     assert cli.main(["evaluate", "--dataset", "missing", "--method", "cv"]) == 2
     err = capsys.readouterr().err
