@@ -17,17 +17,20 @@ RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages come from two runs; config)
     # stage 1: the 300-epoch one of runs/sdd-video-scale (48.4 CPU-min; log lost with an older machine) restarted
-    # twice from its weights (`--init sdd` named the sdd shipped then; 37.6 CPU-min, docs/logs/sdd-c200-lr1e3,
-    # then the log's budget); stage 2: 100 epochs
-    # on it; both logs in docs/logs/sdd-c400-lr1e3
-    "sdd": ("docs/logs/sdd-c400-lr1e3", "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
+    # three times from its weights (`--init sdd` named the sdd shipped then; 37.6 CPU-min, docs/logs/sdd-c200-lr1e3,
+    # then 33.4, docs/logs/sdd-c400-lr1e3, then the log's budget, docs/logs/sdd-c600-lr1e3); stage 2: 100 epochs
+    # with prior.aux_weight=1 on it (docs/logs/sdd-c600-aux1)
+    "sdd": ({"vqvae": "docs/logs/sdd-c600-lr1e3", "prior": "docs/logs/sdd-c600-aux1"},
+            "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
             "\"train.scale_range=[0.75,1.33]\" train.out_dir=runs/sdd-video-scale` (stage 1: 300 epochs, 48.4 CPU-min), "
             "then `lrvq train vqvae --init sdd --config configs/sdd-cpu.yaml "
             "data.val_by=video train.epochs=200 train.lr=1e-3 \"train.scale_range=[0.75,1.33]\" "
             "train.out_dir=runs/sdd-c200-lr1e3` (37.6 CPU-min), then the same with `--init "
-            "runs/sdd-c200-lr1e3/vqvae/best.safetensors train.out_dir=runs/sdd-c400-lr1e3` (the stage 1 below) and "
-            "`lrvq train prior --vqvae runs/sdd-c400-lr1e3/vqvae/best.safetensors --config configs/sdd-cpu.yaml "
-            "data.val_by=video \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180 train.out_dir=runs/sdd-c400-lr1e3"),
+            "runs/sdd-c200-lr1e3/vqvae/best.safetensors train.out_dir=runs/sdd-c400-lr1e3` (33.4 CPU-min), then again with "
+            "`--init runs/sdd-c400-lr1e3/vqvae/best.safetensors train.out_dir=runs/sdd-c600-lr1e3` (the stage 1 below) and "
+            "`lrvq train prior --vqvae runs/sdd-c600-lr1e3/vqvae/best.safetensors --config configs/sdd-cpu.yaml "
+            "data.val_by=video \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180 prior.aux_weight=1.0 "
+            "train.out_dir=runs/sdd-c600-aux1"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     # stage 1: the 240-epoch one of runs/nfl-cpu240 (87.9 CPU-min; log lost with an older machine) trained 120
     # epochs more from its weights (37.7 CPU-min, docs/logs/nfl-init120), then 200 more (the log's budget); stage 2:
