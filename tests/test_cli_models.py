@@ -80,6 +80,25 @@ def test_evaluate_forecaster(runs, capsys):
     assert "prior code accuracy" in capsys.readouterr().out
 
 
+def test_evaluate_temperature_is_used_and_recorded(runs, capsys):
+    """--temperature reaches the sampler (other forecasts, same seed) and the results file;
+    a non-positive one, or one given to a baseline, is refused before any work."""
+    root, csv = runs
+    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6, "--k", 3,
+            "--steps", 2, "--limit", 8, "--no-progress"]
+    assert _main(*args, "--output", root / "t1.json") == 0
+    assert _main(*args, "--temperature", 0.25, "--output", root / "t025.json") == 0
+    t1, t025 = (json.loads((root / f).read_text()) for f in ("t1.json", "t025.json"))
+    assert "temperature" not in t1["extra"]["params"] and t025["extra"]["params"]["temperature"] == 0.25
+    assert t1["horizons"] != t025["horizons"]
+    for bad in ("0", "-1", "nan"):
+        with pytest.raises(SystemExit) as exit_:
+            _main(*args, "--temperature", bad)
+        assert exit_.value.code == 2 and "positive number" in capsys.readouterr().err
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--temperature", 0.5) == 2
+    assert "--temperature is the prior's" in capsys.readouterr().err
+
+
 def test_evaluate_several_selections_from_one_draw(runs, capsys):
     root, csv = runs
     assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,

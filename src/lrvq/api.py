@@ -12,6 +12,7 @@ shell over these calls. Loading imports nothing from :mod:`lrvq.training`. See d
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -29,7 +30,7 @@ from lrvq.evaluation.report import (evaluate_modes, evaluate_predictor, format_f
                                    write_json)
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
 from lrvq.sampling import is_scene_coherent, parse_selects
-from lrvq.weights import resolve_checkpoint, validated_sample_steps
+from lrvq.weights import resolve_checkpoint, validated_sampling
 
 __all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset"]
 
@@ -236,14 +237,24 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
                                   split_seed=split_seed, val_by=val_by, **reader_options)
 
 
-def load(name_or_path: str | Path, device: str | torch.device = "cpu") -> Forecaster:
+def load(name_or_path: str | Path, device: str | torch.device = "cpu",
+         temperature: float | None = None) -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
-    stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``."""
+    stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
+
+    A shipped model samples with the reverse steps and temperature chosen on its validation
+    split (``weights/sample_steps.json``); any other checkpoint with its config's
+    ``prior.sample_steps`` and temperature 1. ``temperature`` (> 0) overrides either: the
+    prior's x0 logits are divided by it at every reverse step (below 1: fewer, sharper modes).
+    """
+    if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
+        raise ValueError(f"temperature must be a positive number, got {temperature!r}")
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
-    steps = validated_sample_steps(path)
-    if steps is not None:  # a shipped model: its default steps come from validation
-        model.sample_steps = min(steps, model.diffusion.steps)
+    chosen = validated_sampling(path)
+    if "steps" in chosen:  # a shipped model: its default steps come from validation
+        model.sample_steps = min(chosen["steps"], model.diffusion.steps)
+    model.sample_temperature = float(temperature if temperature is not None else chosen.get("temperature", 1.0))
     return Forecaster(model, meta, str(name_or_path))
 
 

@@ -12,6 +12,7 @@ with code 2; set ``LRVQ_DEBUG=1`` to get the traceback instead.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from typing import Callable, Sequence
@@ -96,6 +97,18 @@ def _positive_int(text: str) -> int:
 _positive_int.__name__ = "positive int"  # argparse names the type in its messages
 
 
+def _temperature(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+_temperature.__name__ = "temperature"
+TEMPERATURE_HELP = ("the prior's sampling temperature (x0 logits divided by it; default: the one chosen on "
+                    "validation for a shipped model, else 1, the paper's)")
+
+
 def _selects(text: str) -> str:
     """A comma-separated list of selection methods, checked (kept as text)."""
     from lrvq.sampling import parse_selects
@@ -144,6 +157,7 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive_int, default=None,
                    help="reverse diffusion steps (default: the checkpoint's prior.sample_steps; "
                         "at most Psi, fewer skip steps)")
+    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--limit", type=_positive_int, default=None,
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
@@ -175,13 +189,15 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         results = checkpoint_results(
             args.checkpoint, dataset=args.dataset, split=args.split, data_dir=args.data_dir,
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
-            k=args.k, samples=args.samples, select=args.select, steps=args.steps, limit=args.limit,
-            seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
+            k=args.k, samples=args.samples, select=args.select, steps=args.steps, temperature=args.temperature,
+            limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
             allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
         )
     else:
         if not args.method or not args.dataset:
             raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
+        if args.temperature is not None:
+            raise UsageError("--temperature is the prior's: give it with --checkpoint")
         results = _evaluate_baseline(args)
     from lrvq.evaluation.report import format_table, output_paths
 
@@ -219,8 +235,8 @@ def _evaluate_baseline(args: argparse.Namespace):
 def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: str = "test",
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
-                       steps: int | None = None, limit: int | None = None, seed: int = 0,
-                       batch_size: int | None = None, device: str = "cpu", progress: bool = True,
+                       steps: int | None = None, temperature: float | None = None,
+                       limit: int | None = None, seed: int = 0, batch_size: int | None = None, device: str = "cpu", progress: bool = True,
                        allow_other_dataset: bool = False, resume: str | None = None):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
@@ -238,7 +254,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                                  allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
-    forecaster = lrvq.load(checkpoint, device)
+    forecaster = lrvq.load(checkpoint, device, temperature=temperature)
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
@@ -451,6 +467,7 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
                    help="N -> K: kmeans (per agent), kmeans-scene, medoid-scene, uniform, none (N = K); "
                         "the output's coherent column says whether rows with one sample index form one scene future")
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
+    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--frame-step", type=_positive_int, default=None,
                    help="frames between two steps (default: the smallest gap within a track)")
     p.add_argument("--all-windows", action="store_true", help="forecast from every window, not only each scene's latest")
@@ -466,7 +483,7 @@ def _run_predict(args: argparse.Namespace) -> int:
 
     check_output(args.output, inputs=[args.input])
 
-    model = lrvq.load(args.checkpoint).model
+    model = lrvq.load(args.checkpoint, temperature=args.temperature).model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
@@ -489,6 +506,7 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=_positive_int, default=200)
     p.add_argument("--select", default="kmeans", type=_select)
     p.add_argument("--steps", type=_positive_int, default=None)
+    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")
     p.set_defaults(func=_run_plot)
@@ -534,7 +552,7 @@ def _run_plot(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.model_report import load_split
 
-    forecaster = lrvq.load(args.checkpoint)
+    forecaster = lrvq.load(args.checkpoint, temperature=args.temperature)
     dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
                                  args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]

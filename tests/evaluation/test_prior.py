@@ -49,3 +49,16 @@ def test_prior_metrics_with_chain_adds_the_authors_accuracy(tiny_runs):
     model, _ = load_forecaster(tiny_runs.root / "prior" / "best.safetensors")
     out = prior_metrics(model, tiny_runs.val, chain=True)
     assert set(out) == {"loss", "acc", "acc_masked", "acc_chain"} and 0.0 <= out["acc_chain"] <= 1.0
+
+
+def test_chain_accuracy_measures_the_prior_at_temperature_one(tiny_runs):
+    """The authors' measure is of the prior itself: a model set to sample sharper gets the same
+    figure as at T = 1, and keeps its own temperature afterwards."""
+    from lrvq.evaluation.prior import chain_accuracy
+
+    model, _ = load_forecaster(tiny_runs.root / "prior" / "best.safetensors")
+    val = tiny_runs.val
+    at_one = chain_accuracy(model, val, batch_size=10_000)
+    model.sample_temperature = 0.3
+    assert chain_accuracy(model, val, batch_size=10_000) == at_one
+    assert model.sample_temperature == 0.3

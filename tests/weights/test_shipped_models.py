@@ -53,3 +53,32 @@ def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
     assert validated_sample_steps(copy) is None
     own, _ = load_forecaster(copy)
     assert lrvq.load(str(copy)).model.sample_steps == own.sample_steps
+
+
+def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
+    """A "temperature" in the validation table reaches the sampler of the shipped model it names
+    (and only that one); ``lrvq.load(..., temperature=)`` overrides it; nonsense is refused."""
+    import json
+    import shutil
+
+    import lrvq
+    import lrvq.weights as weights
+
+    name = shipped()[0]
+    shutil.copy(resolve_checkpoint(name), tmp_path / "a.safetensors")
+    shutil.copy(resolve_checkpoint(name), tmp_path / "b.safetensors")
+    (tmp_path / "sample_steps.json").write_text(json.dumps(
+        {"models": {"a": {"steps": 3, "temperature": 0.7}, "b": {"steps": 4}}}))
+    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "temperature": 0.7}
+    a = lrvq.load("a")
+    assert (a.model.sample_steps, a.model.sample_temperature) == (3, 0.7)
+    assert a.predictor().params()["temperature"] == 0.7  # recorded in every results file
+    b = lrvq.load("b")
+    assert (b.model.sample_steps, b.model.sample_temperature) == (4, 1.0)
+    assert "temperature" not in b.predictor().params()
+    assert lrvq.load("a", temperature=1.0).model.sample_temperature == 1.0
+    assert lrvq.load("b", temperature=0.5).model.sample_temperature == 0.5
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="temperature must be a positive number"):
+            lrvq.load("a", temperature=bad)

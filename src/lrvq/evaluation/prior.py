@@ -51,18 +51,24 @@ def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: in
 def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batch_size: int = 256,
                    seed: int = 0) -> float:
     """Fraction of the codes of real agents (every future step) that one sampled reverse chain
-    of ``steps`` steps (None: all Psi, the authors' protocol) reproduces exactly."""
-    was = model.training
+    of ``steps`` steps (None: all Psi, the authors' protocol) reproduces exactly. The chain
+    samples at temperature 1 whatever the model's sampling temperature: this measures the
+    prior itself, as the authors' code does."""
+    was, temperature = model.training, model.sample_temperature
     model.eval()
+    model.sample_temperature = 1.0
     device = next(model.parameters()).device
     gen = torch.Generator(device=device).manual_seed(seed)
     hits = total = 0
-    for batch in scenes.batches(batch_size):
-        batch = batch.to(device)
-        target = model.encode(batch.past, batch.future, batch.agent_mask)["codes"]  # (B, A, T)
-        drawn = model.sample_codes(batch.past, batch.agent_mask, 1, steps or model.diffusion.steps, gen)[0][:, 0]
-        real = batch.agent_mask
-        hits += int((drawn == target)[real].sum())
-        total += int(real.sum()) * target.shape[-1]
-    model.train(was)
+    try:
+        for batch in scenes.batches(batch_size):
+            batch = batch.to(device)
+            target = model.encode(batch.past, batch.future, batch.agent_mask)["codes"]  # (B, A, T)
+            drawn = model.sample_codes(batch.past, batch.agent_mask, 1, steps or model.diffusion.steps, gen)[0][:, 0]
+            real = batch.agent_mask
+            hits += int((drawn == target)[real].sum())
+            total += int(real.sum()) * target.shape[-1]
+    finally:
+        model.train(was)
+        model.sample_temperature = temperature
     return hits / max(total, 1)

@@ -38,7 +38,8 @@ class LRVQ(nn.Module):
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         # x0 logits are divided by this at every reverse step (1: the paper's sampler; swept on
-        # validation by bench/compare_on_val.py --temperatures, where 1 was best: docs/BENCHMARKS.md)
+        # validation by bench/compare_on_val.py --temperatures, docs/BENCHMARKS.md; lrvq.load sets
+        # a shipped model's validated one from weights/sample_steps.json)
         self.sample_temperature = 1.0
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)

@@ -12,16 +12,28 @@ def shipped() -> list[str]:
     return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
 
 
-def validated_sample_steps(checkpoint: str | Path) -> int | None:
-    """Reverse steps chosen for a shipped model on its VALIDATION split (bench/steps_sweep.py,
-    recorded in ``sample_steps.json`` next to the weights); None for any other checkpoint,
-    which keeps its config's ``prior.sample_steps``."""
+def validated_sampling(checkpoint: str | Path) -> dict:
+    """The sampler settings chosen for a shipped model on its VALIDATION split, recorded in
+    ``sample_steps.json`` next to the weights: ``{"steps": int}`` and, where validation chose
+    one, ``"temperature"`` (the prior's x0-logit temperature; absent means 1, the paper's).
+    Empty for any other checkpoint, which keeps its config's ``prior.sample_steps`` and T = 1."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
     if path.parent != WEIGHTS_DIR or not table.is_file():
-        return None
+        return {}
     entry = json.loads(table.read_text()).get("models", {}).get(path.stem)
-    return int(entry["steps"]) if entry else None
+    if not entry:
+        return {}
+    out = {"steps": int(entry["steps"])}
+    if "temperature" in entry:
+        out["temperature"] = float(entry["temperature"])
+    return out
+
+
+def validated_sample_steps(checkpoint: str | Path) -> int | None:
+    """Reverse steps chosen for a shipped model on its validation split (bench/steps_sweep.py);
+    None for any other checkpoint (see :func:`validated_sampling`)."""
+    return validated_sampling(checkpoint).get("steps")
 
 
 def resolve_checkpoint(name_or_path: str) -> Path:
