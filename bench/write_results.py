@@ -211,7 +211,9 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     lines = [f"## {title}", "", note, "",
              f"Test split: {main['num_agents']} agents in {main['num_scenes']} scenes"
              f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
-             f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}.", ""]
+             f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}"
+             + (f"; sampling temperature {main['extra']['params']['temperature']} (chosen on validation, docs/BENCHMARKS.md)"
+                if "temperature" in main["extra"]["params"] else "") + ".", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
         lines += ["", NOT_COHERENT]
