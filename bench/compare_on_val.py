@@ -11,6 +11,8 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
+Without ``--temperatures`` each model samples at its own temperature (a shipped model at the one
+chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run file at 1); every row records it.
 """
 
 from __future__ import annotations
@@ -52,6 +54,11 @@ def validation_of(models: dict, dataset: str | None, val_by: str | None) -> dict
     return {"dataset": own_dataset, "val_by": own_val_by, "val_fraction": val_fraction, "split_seed": split_seed}
 
 
+def temperatures(model: lrvq.Forecaster, requested: list[float] | None) -> list[float]:
+    """The temperatures to score a model at: those asked for, else the one it loads with."""
+    return list(requested) if requested else [model.model.sample_temperature]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
@@ -65,13 +72,14 @@ def main() -> None:
                     help="validation carved by whole scenes or whole videos / games (default: the "
                          "models' own; a model trained on another fit split is refused, as its "
                          "validation scenes would include its training scenes)")
-    ap.add_argument("--temperatures", type=float, nargs="+", default=[1.0],
-                    help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's)")
+    ap.add_argument("--temperatures", type=float, nargs="+", default=None,
+                    help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's; "
+                         "default: each model's own, i.e. a shipped model's validated one, else 1)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
     args = ap.parse_args()
-    if any(t <= 0 for t in args.temperatures):
+    if any(t <= 0 for t in args.temperatures or ()):
         ap.error("--temperatures must be positive")
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
@@ -84,7 +92,7 @@ def main() -> None:
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name, model in models.items():
-        for temperature in args.temperatures:
+        for temperature in temperatures(model, args.temperatures):
             model.model.sample_temperature = temperature
             for steps in args.steps:
                 t = time.time()

@@ -56,3 +56,14 @@ def test_the_script_stops_before_scoring(tmp_path):
     r = subprocess.run([sys.executable, str(SCRIPT), "sdd", "nfl", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "different fit splits" in r.stderr and not out.exists()
+
+
+def test_models_are_scored_at_their_own_temperature_unless_told(compare, shipped):
+    """Without --temperatures a shipped model samples as it ships (its validated temperature),
+    so `compare_on_val.py sdd` scores the shipped sampler, not the paper's."""
+    from lrvq.weights import resolve_checkpoint, validated_sampling
+
+    for name, model in shipped.items():
+        own = validated_sampling(resolve_checkpoint(name)).get("temperature", 1.0)
+        assert compare.temperatures(model, None) == [own]
+    assert compare.temperatures(shipped["sdd"], [0.8, 1.0]) == [0.8, 1.0]
