@@ -43,13 +43,13 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "train.out_dir=runs/nfl-c200-lr1e3"),
     # stage 1: the 240-epoch one of docs/logs/nba-cle-video240 (86.6 CPU-min) trained 150 epochs more from its
     # weights (docs/logs/nba-cle-c150-lr1e3, the log's budget); stage 2 with prior.aux_weight=1 on it
-    # (docs/logs/nba-cle-c150-aux1)
-    "nba-cle": ({"vqvae": "docs/logs/nba-cle-c150-lr1e3", "prior": "docs/logs/nba-cle-c150-aux1"},
+    # trained 180 epochs (docs/logs/nba-cle-c150-aux1-p180; sampled at temperature 0.8)
+    "nba-cle": ({"vqvae": "docs/logs/nba-cle-c150-lr1e3", "prior": "docs/logs/nba-cle-c150-aux1-p180"},
                 "configs/nba-cle-cpu.yaml` (stage 1: 240 epochs, 86.6 CPU-min), then `lrvq train vqvae --init "
                 "runs/nba-cle-video240/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml train.epochs=150 "
                 "train.lr=1e-3 train.out_dir=runs/nba-cle-c150-lr1e3` (the stage 1 below) and `lrvq train prior --vqvae "
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 "
-                "train.out_dir=runs/nba-cle-c150-aux1"),
+                "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180"),
     "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -212,7 +212,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
              f"Test split: {main['num_agents']} agents in {main['num_scenes']} scenes"
              f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
              f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}"
-             + (f"; sampling temperature {main['extra']['params']['temperature']} (chosen on validation, docs/BENCHMARKS.md)"
+             + (f"; sampling temperature {main['extra']['params']['temperature']} (chosen on validation: docs/BENCHMARKS.md, docs/RECIPE_STUDY.md)"
                 if "temperature" in main["extra"]["params"] else "") + ".", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
@@ -416,9 +416,13 @@ def main() -> None:
             "\"resumed 240 -> 360=docs/logs/nba-cle-video360/vqvae/log.jsonl\" --output docs/img/nba-cle_c150_curves.png`), "
             "and its prior has a heavier x0 loss (`prior.aux_weight=1`; masked-code accuracy on the held-out game, "
             "`lrvq plot --log ... --metric val_acc_masked --output docs/img/nba-cle_aux_curves.png`, the command in "
-            "docs/RECIPE_STUDY.md, nba-cle, decision 6):", "",
+            "docs/RECIPE_STUDY.md, nba-cle, decision 6), trained 180 epochs instead of 90 and sampled at temperature 0.8 "
+            "(decision 8; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
+            "\"180 epochs (shipped nba-cle)=docs/logs/nba-cle-c150-aux1-p180/prior/log.jsonl\" --metric val_acc_masked "
+            "val_loss --output docs/img/nba-cle_p180_curves.png`):", "",
             "![nba-cle stage 1 restarted](img/nba-cle_c150_curves.png)",
-            "![nba-cle priors with a heavier x0 loss](img/nba-cle_aux_curves.png)", ""]
+            "![nba-cle priors with a heavier x0 loss](img/nba-cle_aux_curves.png)",
+            "![nba-cle prior, 90 and 180 epochs](img/nba-cle_p180_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
