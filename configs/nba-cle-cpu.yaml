@@ -10,9 +10,10 @@
 # held-out game (docs/RECIPE_STUDY.md, nba-cle). About 87 + 18 CPU-minutes (8,880 + 1,710 optimiser
 # steps; measured beside other jobs on the 2 cores).
 # The shipped `nba-cle` trains this config's stage 1, then 150 epochs more from its weights at the peak lr,
-# then a prior with a heavier x0 loss (docs/RECIPE_STUDY.md, nba-cle, decisions 5 and 6; 48.4 + 15.5 CPU-min):
+# then a 180-epoch prior with a heavier x0 loss, sampled at temperature 0.8 (docs/RECIPE_STUDY.md, nba-cle,
+# decisions 5, 6 and 8; 48.4 + 38.1 CPU-min):
 # lrvq train vqvae --init <its best.safetensors> --config configs/nba-cle-cpu.yaml train.epochs=150 train.lr=1e-3
-# lrvq train prior --vqvae <that run's best.safetensors> --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0
+# lrvq train prior --vqvae <that run's best.safetensors> --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180
 data:
   dataset: nba-cle
   val_by: video

@@ -17,6 +17,8 @@
 # train.lr=1e-3 "train.scale_range=[0.75,1.33]"   (three times; 48.4 + 37.6 + 33.4 + 32.3 CPU-min of stage 1)
 # lrvq train prior --vqvae <its best.safetensors> --config configs/sdd-cpu.yaml data.val_by=video
 # "prior.scale_range=[0.75,1.33]" prior.rotation_deg=180 prior.aux_weight=1.0   (7.3 CPU-min; 159 in all)
+# It samples with 20 reverse steps at temperature 0.8, both chosen on validation (src/lrvq/weights/sample_steps.json,
+# docs/BENCHMARKS.md, "Sampling temperature").
 data:
   dataset: sdd
 model:
