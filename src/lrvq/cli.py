@@ -190,7 +190,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             args.checkpoint, dataset=args.dataset, split=args.split, data_dir=args.data_dir,
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
             k=args.k, samples=args.samples, select=args.select, steps=args.steps, temperature=args.temperature,
-            limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device, progress=not args.no_progress,
+            limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device,
+            progress=not args.no_progress,
             allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
         )
     else:
@@ -236,7 +237,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
                        steps: int | None = None, temperature: float | None = None,
-                       limit: int | None = None, seed: int = 0, batch_size: int | None = None, device: str = "cpu", progress: bool = True,
+                       limit: int | None = None, seed: int = 0, batch_size: int | None = None,
+                       device: str = "cpu", progress: bool = True,
                        allow_other_dataset: bool = False, resume: str | None = None):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
