@@ -8,16 +8,19 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
     python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors
     python bench/compare_on_val.py sdd --scenes 100000 --steps 20 \\
         --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
+    python bench/compare_on_val.py sdd --time-weights 0 1.5   # per-agent k-means time weight
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
-Without ``--temperatures`` each model samples at its own temperature (a shipped model at the one
-chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run file at 1); every row records it.
+Without ``--temperatures`` (``--time-weights``) each model samples at its own temperature (k-means time
+weight): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
+file at 1 (0); every row records both.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -59,6 +62,11 @@ def temperatures(model: lrvq.Forecaster, requested: list[float] | None) -> list[
     return list(requested) if requested else [model.model.sample_temperature]
 
 
+def time_weights(model: lrvq.Forecaster, requested: list[float] | None) -> list[float]:
+    """The k-means time weights to score a model at: those asked for, else the one it loads with."""
+    return list(requested) if requested else [model.model.kmeans_time_weight]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
@@ -75,12 +83,17 @@ def main() -> None:
     ap.add_argument("--temperatures", type=float, nargs="+", default=None,
                     help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's; "
                          "default: each model's own, i.e. a shipped model's validated one, else 1)")
+    ap.add_argument("--time-weights", type=float, nargs="+", default=None,
+                    help="per-agent k-means time weights W (step t of T weighted by (t/T)**W; 0: the paper's "
+                         "k-means; default: each model's own, i.e. a shipped model's validated one, else 0)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
     args = ap.parse_args()
     if any(t <= 0 for t in args.temperatures or ()):
         ap.error("--temperatures must be positive")
+    if any(not w >= 0 for w in args.time_weights or ()):
+        ap.error("--time-weights must be >= 0")
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
     try:
@@ -92,15 +105,16 @@ def main() -> None:
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name, model in models.items():
-        for temperature in temperatures(model, args.temperatures):
-            model.model.sample_temperature = temperature
-            for steps in args.steps:
-                t = time.time()
-                r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
-                label = f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
-                print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
-                rows.append({"model": name, "steps": steps, "temperature": temperature,
-                             "seconds": round(time.time() - t, 1), "results": r.to_dict()})
+        for temperature, weight, steps in itertools.product(temperatures(model, args.temperatures),
+                                                            time_weights(model, args.time_weights), args.steps):
+            model.model.sample_temperature, model.model.kmeans_time_weight = temperature, weight
+            t = time.time()
+            r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
+            label = (f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
+                     + (f", time weight {weight}" if weight else ""))
+            print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
+            rows.append({"model": name, "steps": steps, "temperature": temperature, "time_weight": weight,
+                         "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:
         args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
                                         "samples": args.samples, "select": args.select, "seed": args.seed, "rows": rows}, indent=1) + "\n")

@@ -99,6 +99,25 @@ def test_evaluate_temperature_is_used_and_recorded(runs, capsys):
     assert "--temperature is the prior's" in capsys.readouterr().err
 
 
+def test_evaluate_time_weight_is_used_and_recorded(runs, capsys):
+    """--time-weight reaches the per-agent k-means (other forecasts from the same draw) and the
+    results file; a negative one, or one given to a baseline, is refused before any work."""
+    root, csv = runs
+    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 12, "--k", 3,
+            "--steps", 2, "--limit", 8, "--no-progress"]
+    assert _main(*args, "--output", root / "w0.json") == 0
+    assert _main(*args, "--time-weight", 3, "--output", root / "w3.json") == 0
+    w0, w3 = (json.loads((root / f).read_text()) for f in ("w0.json", "w3.json"))
+    assert "kmeans_time_weight" not in w0["extra"]["params"] and w3["extra"]["params"]["kmeans_time_weight"] == 3.0
+    assert w0["horizons"] != w3["horizons"]
+    for bad in ("-1", "nan", "inf"):
+        with pytest.raises(SystemExit) as exit_:
+            _main(*args, "--time-weight", bad)
+        assert exit_.value.code == 2 and "number >= 0" in capsys.readouterr().err
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--time-weight", 1) == 2
+    assert "--time-weight is the forecaster's k-means'" in capsys.readouterr().err
+
+
 def test_evaluate_several_selections_from_one_draw(runs, capsys):
     root, csv = runs
     assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,

@@ -201,3 +201,35 @@ def test_per_agent_kmeans_breaks_the_pairing_scene_kmeans_keeps():
     scene = select(samples, 2, "kmeans-scene", generator=torch.Generator().manual_seed(0))
     direction = scene[..., -1, :].sum(-1).sign()
     assert (direction[:, 0] == direction[:, 1]).all()
+
+
+def test_time_weight_clusters_by_the_late_steps_and_keeps_plain_means():
+    """Four guesses of one agent, T = 2: two pairs that part at the first step (by 3) and two
+    that part at the last (by 2). Plain k-means (K = 2) splits by the larger, early gap; with
+    time weight 2 the first step weighs 1/4, so the clusters split by the last step. Each
+    centroid is the plain mean of its members' trajectories either way."""
+    early = torch.tensor([[0.0, 0.0], [1.0, 0.0]])  # (T=2, 2)
+    x = torch.stack([early + torch.tensor([[dx, 0.0], [0.0, dy]])
+                     for dx, dy in ((0.0, 0.0), (0.0, 2.0), (3.0, 0.0), (3.0, 2.0))])  # (N=4, T, 2)
+    samples = x[None, None]  # (B=1, A=1, N, T, 2)
+
+    def clusters(weight):
+        out = select(samples, 2, "kmeans", generator=torch.Generator().manual_seed(0), time_weight=weight)[0, 0]
+        return sorted(tuple(c.flatten().tolist()) for c in out)
+
+    by_first_step = sorted(tuple(x[list(ix)].mean(0).flatten().tolist()) for ix in ((0, 1), (2, 3)))
+    by_last_step = sorted(tuple(x[list(ix)].mean(0).flatten().tolist()) for ix in ((0, 2), (1, 3)))
+    assert torch.allclose(torch.tensor(clusters(0.0)), torch.tensor(by_first_step))
+    assert torch.allclose(torch.tensor(clusters(2.0)), torch.tensor(by_last_step))
+
+
+def test_time_weight_zero_is_the_papers_kmeans_and_bad_weights_are_refused():
+    g = torch.Generator().manual_seed(3)
+    samples = torch.randn(2, 3, 30, 6, 2, generator=g)
+    plain = select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1))
+    assert torch.equal(select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1), time_weight=0.0), plain)
+    assert not torch.equal(select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1), time_weight=3.0),
+                           plain)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="time_weight"):
+            select(samples, 5, "kmeans", time_weight=bad)

@@ -238,7 +238,7 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
-         temperature: float | None = None) -> Forecaster:
+         temperature: float | None = None, time_weight: float | None = None) -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
 
@@ -246,15 +246,20 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     split (``weights/sample_steps.json``); any other checkpoint with its config's
     ``prior.sample_steps`` and temperature 1. ``temperature`` (> 0) overrides either: the
     prior's x0 logits are divided by it at every reverse step (below 1: fewer, sharper modes).
+    ``time_weight`` (>= 0) overrides the per-agent k-means time weight likewise (validated one, else
+    0, the paper's plain k-means; see :func:`lrvq.sampling.select`).
     """
     if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a positive number, got {temperature!r}")
+    if time_weight is not None and not (math.isfinite(time_weight) and time_weight >= 0):
+        raise ValueError(f"time_weight must be a number >= 0, got {time_weight!r}")
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
     if "steps" in chosen:  # a shipped model: its default steps come from validation
         model.sample_steps = min(chosen["steps"], model.diffusion.steps)
     model.sample_temperature = float(temperature if temperature is not None else chosen.get("temperature", 1.0))
+    model.kmeans_time_weight = float(time_weight if time_weight is not None else chosen.get("kmeans_time_weight", 0.0))
     return Forecaster(model, meta, str(name_or_path))
 
 
@@ -464,6 +469,8 @@ def evaluate_selections(
             report["summary"] += f" ({len(selects)} selections of one draw)"
     for select, record in zip(selects, records):
         record["extra"]["params"] = {**predictor.params(), "select": select}
+        if select != "kmeans":  # the time weight is per-agent k-means' alone
+            record["extra"]["params"].pop("kmeans_time_weight", None)
         if report:
             record["extra"].update(report)
     return [Results.from_dict(r) for r in records]

@@ -230,6 +230,14 @@ def take_scene_samples(samples: torch.Tensor, idx: torch.Tensor) -> torch.Tensor
     return torch.gather(samples, 2, index)
 
 
+def time_weights(T: int, D: int, power: float, dtype=torch.float32, device=None) -> torch.Tensor:
+    """``(T * D,)`` per-feature weights ``((t + 1) / T) ** power`` of a flattened trajectory: the
+    distance per-agent k-means clusters by, with later steps counting more (``power = 0``: all 1,
+    the paper's plain k-means)."""
+    steps = torch.arange(1, T + 1, dtype=dtype, device=device) / T
+    return (steps**power).repeat_interleave(D)
+
+
 def select(
     samples: torch.Tensor,
     k: int,
@@ -237,6 +245,7 @@ def select(
     generator: torch.Generator | None = None,
     iters: int = 20,
     agent_mask: torch.Tensor | None = None,
+    time_weight: float = 0.0,
 ) -> torch.Tensor:
     """Turn ``(B, A, N, T, 2)`` sampled futures into ``(B, A, K, T, 2)`` predictions.
 
@@ -246,6 +255,11 @@ def select(
     joint samples nearest those centroids; ``uniform``: K distinct sample indices per scene,
     shared by its agents (the paper's baseline); ``none``: requires ``N == K`` and returns
     ``samples`` unchanged. :func:`is_scene_coherent` says which keep scenes coherent.
+
+    ``time_weight`` (``kmeans`` only): per-agent k-means clusters the guesses with step ``t`` of
+    ``T`` scaled by ``(t / T) ** time_weight``, so that guesses which part late, where minFDE is
+    measured, fall in different clusters; each centroid is still the plain mean of its members'
+    trajectories. 0 (the default) is the paper's k-means.
     """
     if samples.dim() != 5:
         raise ValueError(f"samples must be (B, A, N, T, 2), got {tuple(samples.shape)}")
@@ -257,9 +271,16 @@ def select(
         return samples
     if k > N:
         raise ValueError(f"cannot select K={k} of N={N} samples")
+    if not (math.isfinite(time_weight) and time_weight >= 0):
+        raise ValueError(f"time_weight must be a finite number >= 0, got {time_weight!r}")
     if method == "kmeans":
         flat = samples.reshape(B * A, N, T * D)
-        cent, _ = kmeans(flat, k, iters=iters, generator=generator)
+        if time_weight == 0:
+            cent, _ = kmeans(flat, k, iters=iters, generator=generator)
+        else:  # cluster weighted positions; the mean of weighted members / w is the plain mean
+            w = time_weights(T, D, time_weight, torch.float32, samples.device)
+            cent, _ = kmeans(flat.float() * w, k, iters=iters, generator=generator)
+            cent = (cent / w).to(samples.dtype)
         return cent.reshape(B, A, k, T, D)
     if method == "uniform":
         return take_scene_samples(samples, uniform_indices(B, N, k, generator, samples.device))

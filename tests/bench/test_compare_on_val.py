@@ -67,3 +67,13 @@ def test_models_are_scored_at_their_own_temperature_unless_told(compare, shipped
         own = validated_sampling(resolve_checkpoint(name)).get("temperature", 1.0)
         assert compare.temperatures(model, None) == [own]
     assert compare.temperatures(shipped["sdd"], [0.8, 1.0]) == [0.8, 1.0]
+
+
+def test_models_are_scored_at_their_own_time_weight_unless_told(compare, shipped):
+    """Likewise the per-agent k-means time weight: a shipped model's validated one (else 0)."""
+    from lrvq.weights import resolve_checkpoint, validated_sampling
+
+    for name, model in shipped.items():
+        own = validated_sampling(resolve_checkpoint(name)).get("kmeans_time_weight", 0.0)
+        assert compare.time_weights(model, None) == [own]
+    assert compare.time_weights(shipped["sdd"], [0.0, 1.5]) == [0.0, 1.5]

@@ -82,3 +82,51 @@ def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_pa
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="temperature must be a positive number"):
             lrvq.load("a", temperature=bad)
+
+
+def test_a_validated_time_weight_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
+    """A "kmeans_time_weight" in the validation table reaches the k-means of the shipped model
+    it names (only that one) and its results' params; ``lrvq.load(..., time_weight=)`` overrides
+    it; a negative or non-finite weight is refused."""
+    import json
+    import shutil
+
+    import lrvq
+    import lrvq.weights as weights
+
+    name = shipped()[0]
+    for stem in ("a", "b"):
+        shutil.copy(resolve_checkpoint(name), tmp_path / f"{stem}.safetensors")
+    (tmp_path / "sample_steps.json").write_text(json.dumps(
+        {"models": {"a": {"steps": 3, "kmeans_time_weight": 1.5}, "b": {"steps": 4}}}))
+    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "kmeans_time_weight": 1.5}
+    a, b = lrvq.load("a"), lrvq.load("b")
+    assert a.model.kmeans_time_weight == 1.5 and a.predictor().params()["kmeans_time_weight"] == 1.5
+    assert "kmeans_time_weight" not in a.predictor(select="kmeans-scene").params()  # per-agent k-means only
+    assert b.model.kmeans_time_weight == 0.0 and "kmeans_time_weight" not in b.predictor().params()
+    assert lrvq.load("a", time_weight=0.0).model.kmeans_time_weight == 0.0
+    assert lrvq.load("b", time_weight=2.0).model.kmeans_time_weight == 2.0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="time_weight must be a number >= 0"):
+            lrvq.load("a", time_weight=bad)
+
+
+def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_path, monkeypatch):
+    """One draw scored by several selections: only the per-agent k-means results carry the
+    time weight (the scene-level reductions never use it)."""
+    import json
+    import shutil
+
+    import lrvq
+    import lrvq.weights as weights
+    from tests import synthetic
+
+    shutil.copy(resolve_checkpoint("ethucy-eth"), tmp_path / "a.safetensors")  # 8 past, 12 future steps
+    (tmp_path / "sample_steps.json").write_text(json.dumps({"models": {"a": {"steps": 2, "kmeans_time_weight": 0.5}}}))
+    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    model = lrvq.load("a")
+    runs = lrvq.evaluate_selections(model, synthetic.scenes(2), k=3, samples=6, selects=("kmeans", "kmeans-scene"),
+                                    allow_other_dataset=True)
+    assert runs[0].extra["params"]["kmeans_time_weight"] == 0.5
+    assert "kmeans_time_weight" not in runs[1].extra["params"]

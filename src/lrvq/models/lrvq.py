@@ -41,6 +41,9 @@ class LRVQ(nn.Module):
         # validation by bench/compare_on_val.py --temperatures, docs/BENCHMARKS.md; lrvq.load sets
         # a shipped model's validated one from weights/sample_steps.json)
         self.sample_temperature = 1.0
+        # per-agent k-means weighs step t of T by (t / T) ** this (0: the paper's plain k-means;
+        # lrvq.load sets a shipped model's validated one, see lrvq.sampling.select)
+        self.kmeans_time_weight = 0.0
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
@@ -232,7 +235,8 @@ class LRVQ(nn.Module):
             if selects == ("none",):
                 return idx, a, {"none": guesses}
             streams = selection_streams(gen, past.device)
-            return idx, a, {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask)
+            return idx, a, {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask,
+                                              time_weight=self.kmeans_time_weight if m == "kmeans" else 0.0)
                             for m in selects}
 
         groups = scene_chunks(agent_mask, n, budget)
@@ -340,4 +344,6 @@ class ForecastPredictor:
                   "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
         if self.model.sample_temperature != 1.0:
             params["temperature"] = self.model.sample_temperature
+        if self.model.kmeans_time_weight and "kmeans" in self.selects:
+            params["kmeans_time_weight"] = self.model.kmeans_time_weight
         return params

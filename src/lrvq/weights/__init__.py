@@ -15,8 +15,9 @@ def shipped() -> list[str]:
 def validated_sampling(checkpoint: str | Path) -> dict:
     """The sampler settings chosen for a shipped model on its VALIDATION split, recorded in
     ``sample_steps.json`` next to the weights: ``{"steps": int}`` and, where validation chose
-    one, ``"temperature"`` (the prior's x0-logit temperature; absent means 1, the paper's).
-    Empty for any other checkpoint, which keeps its config's ``prior.sample_steps`` and T = 1."""
+    one, ``"temperature"`` (the prior's x0-logit temperature; absent means 1, the paper's) and
+    ``"kmeans_time_weight"`` (per-agent k-means time weight; absent means 0, the paper's k-means).
+    Empty for any other checkpoint, which keeps its config's ``prior.sample_steps``, T = 1 and plain k-means."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
     if path.parent != WEIGHTS_DIR or not table.is_file():
@@ -25,8 +26,9 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     if not entry:
         return {}
     out = {"steps": int(entry["steps"])}
-    if "temperature" in entry:
-        out["temperature"] = float(entry["temperature"])
+    for key in ("temperature", "kmeans_time_weight"):
+        if key in entry:
+            out[key] = float(entry[key])
     return out
 
 
