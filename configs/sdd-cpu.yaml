@@ -11,12 +11,13 @@
 # lrvq fit --config configs/sdd-cpu.yaml data.val_by=video train.epochs=300
 # "train.scale_range=[0.75,1.33]" "prior.scale_range=[0.75,1.33]" prior.rotation_deg=180
 # and then its stage 1 restarted three times from its own weights at the peak lr (200 epochs each), with a
-# new prior on the third whose x0 loss is weighted 1 (docs/RECIPE_STUDY.md, "The shipped stage 1 restarted at
+# new 300-epoch prior on the third whose x0 loss is weighted 1 (docs/RECIPE_STUDY.md, "The shipped stage 1 restarted at
 # the peak learning rate" and "The weight of the prior's auxiliary x0 loss"):
 # lrvq train vqvae --init <stage 1> --config configs/sdd-cpu.yaml data.val_by=video train.epochs=200
 # train.lr=1e-3 "train.scale_range=[0.75,1.33]"   (three times; 48.4 + 37.6 + 33.4 + 32.3 CPU-min of stage 1)
 # lrvq train prior --vqvae <its best.safetensors> --config configs/sdd-cpu.yaml data.val_by=video
-# "prior.scale_range=[0.75,1.33]" prior.rotation_deg=180 prior.aux_weight=1.0   (7.3 CPU-min; 159 in all)
+# "prior.scale_range=[0.75,1.33]" prior.rotation_deg=180 prior.aux_weight=1.0 prior.epochs=300   (20.5 CPU-min;
+# 172.2 in all; docs/RECIPE_STUDY.md, "The shipped prior trained three times longer")
 # It samples with 20 reverse steps at temperature 0.8, both chosen on validation (src/lrvq/weights/sample_steps.json,
 # docs/BENCHMARKS.md, "Sampling temperature").
 data:

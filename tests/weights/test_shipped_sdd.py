@@ -13,7 +13,7 @@ What is compared how:
   machine's numbers behave like another seed's. The tolerance per metric is
   ``3 * sqrt(2) * sd``, sd being the seed-to-seed standard deviation of this evaluation
   measured over 6 seeds by ``python bench/seed_spread.py`` (docs/results/sdd_shipped_subset_seeds.json,
-  on an AMD EPYC: sd ADE 0.31, FDE 0.86 px for the current model, sampled at its validated temperature 0.8; the joint metrics of per-agent k-means are null):
+  on an AMD EPYC: sd ADE 0.42, FDE 1.30 px for the current model, sampled at its validated temperature 0.8; the joint metrics of per-agent k-means are null):
   the difference of two independent draws has sd ``sqrt(2) * sd``, and 3 of those is exceeded by
   chance about once in 370 runs. A model or protocol change moves these numbers far more.
 """
