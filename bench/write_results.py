@@ -18,9 +18,9 @@ ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
 RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages come from two runs; config)
     # stage 1: the 300-epoch one of runs/sdd-video-scale (48.4 CPU-min; log lost with an older machine) restarted
     # three times from its weights (`--init sdd` named the sdd shipped then; 37.6 CPU-min, docs/logs/sdd-c200-lr1e3,
-    # then 33.4, docs/logs/sdd-c400-lr1e3, then the log's budget, docs/logs/sdd-c600-lr1e3); stage 2: 100 epochs
-    # with prior.aux_weight=1 on it (docs/logs/sdd-c600-aux1)
-    "sdd": ({"vqvae": "docs/logs/sdd-c600-lr1e3", "prior": "docs/logs/sdd-c600-aux1"},
+    # then 33.4, docs/logs/sdd-c400-lr1e3, then the log's budget, docs/logs/sdd-c600-lr1e3); stage 2: 300 epochs
+    # with prior.aux_weight=1 on it (docs/logs/sdd-c600-aux1-p300)
+    "sdd": ({"vqvae": "docs/logs/sdd-c600-lr1e3", "prior": "docs/logs/sdd-c600-aux1-p300"},
             "configs/sdd-cpu.yaml data.val_by=video train.epochs=300 "
             "\"train.scale_range=[0.75,1.33]\" train.out_dir=runs/sdd-video-scale` (stage 1: 300 epochs, 48.4 CPU-min), "
             "then `lrvq train vqvae --init sdd --config configs/sdd-cpu.yaml "
@@ -30,7 +30,7 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "`--init runs/sdd-c400-lr1e3/vqvae/best.safetensors train.out_dir=runs/sdd-c600-lr1e3` (the stage 1 below) and "
             "`lrvq train prior --vqvae runs/sdd-c600-lr1e3/vqvae/best.safetensors --config configs/sdd-cpu.yaml "
             "data.val_by=video \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180 prior.aux_weight=1.0 "
-            "train.out_dir=runs/sdd-c600-aux1"),
+            "prior.epochs=300 --out runs/sdd-c600-aux1-p300/prior"),
     "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     # stage 1: the 240-epoch one of runs/nfl-cpu240 (87.9 CPU-min; log lost with an older machine) trained 120
     # epochs more from its weights (37.7 CPU-min, docs/logs/nfl-init120), then 200 more (the log's budget); stage 2:
@@ -213,7 +213,9 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
              f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
              f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}"
              + (f"; sampling temperature {main['extra']['params']['temperature']} (chosen on validation: docs/BENCHMARKS.md, docs/RECIPE_STUDY.md)"
-                if "temperature" in main["extra"]["params"] else "") + ".", ""]
+                if "temperature" in main["extra"]["params"] else "")
+             + (f"; per-agent k-means time weight {main['extra']['params']['kmeans_time_weight']} (chosen on validation: docs/BENCHMARKS.md)"
+                if "kmeans_time_weight" in main["extra"]["params"] else "") + ".", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
         lines += ["", NOT_COHERENT]
@@ -417,7 +419,8 @@ def main() -> None:
             "and its prior has a heavier x0 loss (`prior.aux_weight=1`; masked-code accuracy on the held-out game, "
             "`lrvq plot --log ... --metric val_acc_masked --output docs/img/nba-cle_aux_curves.png`, the command in "
             "docs/RECIPE_STUDY.md, nba-cle, decision 6), trained 180 epochs instead of 90 and sampled at temperature 0.8 "
-            "(decision 8; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
+            "(decision 8; its 200 guesses are reduced by per-agent k-means with time weight 0.5, decision 9 and "
+            "docs/BENCHMARKS.md, \"k-means time weight\"; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
             "\"180 epochs (shipped nba-cle)=docs/logs/nba-cle-c150-aux1-p180/prior/log.jsonl\" --metric val_acc_masked "
             "val_loss --output docs/img/nba-cle_p180_curves.png`):", "",
             "![nba-cle stage 1 restarted](img/nba-cle_c150_curves.png)",
