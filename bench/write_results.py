@@ -419,7 +419,7 @@ def main() -> None:
             "and its prior has a heavier x0 loss (`prior.aux_weight=1`; masked-code accuracy on the held-out game, "
             "`lrvq plot --log ... --metric val_acc_masked --output docs/img/nba-cle_aux_curves.png`, the command in "
             "docs/RECIPE_STUDY.md, nba-cle, decision 6), trained 180 epochs instead of 90 and sampled at temperature 0.8 "
-            "(decision 8; its 200 guesses are reduced by per-agent k-means with time weight 0.5, decision 9 and "
+            "(decision 8; its 200 guesses are reduced by per-agent k-means with time weight 1, decision 9 and "
             "docs/BENCHMARKS.md, \"k-means time weight\"; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
             "\"180 epochs (shipped nba-cle)=docs/logs/nba-cle-c150-aux1-p180/prior/log.jsonl\" --metric val_acc_masked "
             "val_loss --output docs/img/nba-cle_p180_curves.png`):", "",

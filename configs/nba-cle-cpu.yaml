@@ -11,7 +11,7 @@
 # steps; measured beside other jobs on the 2 cores).
 # The shipped `nba-cle` trains this config's stage 1, then 150 epochs more from its weights at the peak lr,
 # then a 180-epoch prior with a heavier x0 loss, sampled at temperature 0.8 and reduced by per-agent k-means with
-# time weight 0.5 (docs/RECIPE_STUDY.md, nba-cle, decisions 5, 6 and 8; docs/BENCHMARKS.md; 48.4 + 38.1 CPU-min):
+# time weight 1 (docs/RECIPE_STUDY.md, nba-cle, decisions 5, 6 and 8; docs/BENCHMARKS.md; 48.4 + 38.1 CPU-min):
 # lrvq train vqvae --init <its best.safetensors> --config configs/nba-cle-cpu.yaml train.epochs=150 train.lr=1e-3
 # lrvq train prior --vqvae <that run's best.safetensors> --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180
 data:
