@@ -468,9 +468,7 @@ def evaluate_selections(
         if len(selects) > 1:
             report["summary"] += f" ({len(selects)} selections of one draw)"
     for select, record in zip(selects, records):
-        record["extra"]["params"] = {**predictor.params(), "select": select}
-        if select != "kmeans":  # the time weight is per-agent k-means' alone
-            record["extra"]["params"].pop("kmeans_time_weight", None)
+        record["extra"]["params"] = predictor.params(select)
         if report:
             record["extra"].update(report)
     return [Results.from_dict(r) for r in records]

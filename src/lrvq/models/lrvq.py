@@ -339,11 +339,13 @@ class ForecastPredictor:
         return self.model.forecast_modes(batch.past, batch.agent_mask, k, self.num_samples, self.selects,
                                          self.steps, generator)
 
-    def params(self) -> dict:
-        params = {"samples": self.num_samples, "select": self.select,
+    def params(self, select: str | None = None) -> dict:
+        """The sampler's settings, for the results of ``select`` (default: this predictor's)."""
+        select = select or self.select
+        params = {"samples": self.num_samples, "select": select,
                   "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
         if self.model.sample_temperature != 1.0:
             params["temperature"] = self.model.sample_temperature
-        if self.model.kmeans_time_weight and "kmeans" in self.selects:
+        if self.model.kmeans_time_weight and select == "kmeans":  # only per-agent k-means uses it
             params["kmeans_time_weight"] = self.model.kmeans_time_weight
         return params
