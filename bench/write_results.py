@@ -43,13 +43,16 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "train.out_dir=runs/nfl-c200-lr1e3"),
     # stage 1: the 240-epoch one of docs/logs/nba-cle-video240 (86.6 CPU-min) trained 150 epochs more from its
     # weights (docs/logs/nba-cle-c150-lr1e3, the log's budget); stage 2 with prior.aux_weight=1 on it
-    # trained 180 epochs (docs/logs/nba-cle-c150-aux1-p180; sampled at temperature 0.8)
-    "nba-cle": ({"vqvae": "docs/logs/nba-cle-c150-lr1e3", "prior": "docs/logs/nba-cle-c150-aux1-p180"},
+    # trained 180 epochs (38.1 CPU-min, docs/logs/nba-cle-c150-aux1-p180), then 180 more from its weights
+    # (docs/logs/nba-cle-p180-init, the log's budget; sampled at temperature 0.8)
+    "nba-cle": ({"vqvae": "docs/logs/nba-cle-c150-lr1e3", "prior": "docs/logs/nba-cle-p180-init"},
                 "configs/nba-cle-cpu.yaml` (stage 1: 240 epochs, 86.6 CPU-min), then `lrvq train vqvae --init "
                 "runs/nba-cle-video240/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml train.epochs=150 "
                 "train.lr=1e-3 train.out_dir=runs/nba-cle-c150-lr1e3` (the stage 1 below) and `lrvq train prior --vqvae "
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 "
-                "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180"),
+                "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180` (38.1 CPU-min), then `lrvq train prior --vqvae "
+                "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --init runs/nba-cle-c150-aux1-p180/prior/best.safetensors "
+                "--config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180 --out runs/nba-cle-p180-init/prior"),
     "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
                    "train.ema_warmup=true prior.ema_warmup=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
@@ -422,10 +425,15 @@ def main() -> None:
             "(decision 8; its 200 guesses are reduced by per-agent k-means with time weight 1, decision 9 and "
             "docs/BENCHMARKS.md, \"k-means time weight\"; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
             "\"180 epochs (shipped nba-cle)=docs/logs/nba-cle-c150-aux1-p180/prior/log.jsonl\" --metric val_acc_masked "
-            "val_loss --output docs/img/nba-cle_p180_curves.png`):", "",
+            "val_loss --output docs/img/nba-cle_p180_curves.png`), then trained 180 epochs more from its weights at the "
+            "peak learning rate (decision 10; `lrvq plot --log \"180 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1-p180/"
+            "prior/log.jsonl\" \"180 more from its weights, lr 1e-3 (shipped nba-cle)=docs/logs/nba-cle-p180-init/prior/"
+            "log.jsonl\" \"180 more from its weights, lr 3e-4=docs/logs/nba-cle-p180-init-lr3e4/prior/log.jsonl\" --metric "
+            "val_loss --output docs/img/nba-cle_p180init_curves.png`; each restart's epochs counted from 1):", "",
             "![nba-cle stage 1 restarted](img/nba-cle_c150_curves.png)",
             "![nba-cle priors with a heavier x0 loss](img/nba-cle_aux_curves.png)",
-            "![nba-cle prior, 90 and 180 epochs](img/nba-cle_p180_curves.png)", ""]
+            "![nba-cle prior, 90 and 180 epochs](img/nba-cle_p180_curves.png)",
+            "![nba-cle prior restarted](img/nba-cle_p180init_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]

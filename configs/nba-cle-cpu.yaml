@@ -10,10 +10,12 @@
 # held-out game (docs/RECIPE_STUDY.md, nba-cle). About 87 + 18 CPU-minutes (8,880 + 1,710 optimiser
 # steps; measured beside other jobs on the 2 cores).
 # The shipped `nba-cle` trains this config's stage 1, then 150 epochs more from its weights at the peak lr,
-# then a 180-epoch prior with a heavier x0 loss, sampled at temperature 0.8 and reduced by per-agent k-means with
-# time weight 1 (docs/RECIPE_STUDY.md, nba-cle, decisions 5, 6 and 8; docs/BENCHMARKS.md; 48.4 + 38.1 CPU-min):
+# then a 180-epoch prior with a heavier x0 loss, then that prior 180 epochs more from its weights at the peak lr,
+# sampled at temperature 0.8 and reduced by per-agent k-means with time weight 1 (docs/RECIPE_STUDY.md, nba-cle,
+# decisions 5, 6, 8 and 10; docs/BENCHMARKS.md; 48.4 + 38.1 + 34.6 CPU-min):
 # lrvq train vqvae --init <its best.safetensors> --config configs/nba-cle-cpu.yaml train.epochs=150 train.lr=1e-3
 # lrvq train prior --vqvae <that run's best.safetensors> --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180
+# lrvq train prior --vqvae <the same> --init <that prior's best.safetensors> --config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180
 data:
   dataset: nba-cle
   val_by: video
