@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from lrvq.files import OutputError, RunFolderLocked, atomic_write, check_output, lock_run_folder
+from lrvq.files import OutputError, RunFolderLocked, atomic_write, check_output, lock_run_folder, portable_path
 
 
 def _write(text):
@@ -86,3 +86,16 @@ def test_lock_error_type_is_a_user_error():
     from lrvq.cli import _user_errors
 
     assert RunFolderLocked in _user_errors() and KeyError not in _user_errors()
+
+
+def test_portable_path_is_relative_inside_the_working_folder_only(tmp_path, monkeypatch):
+    inside = tmp_path / "work" / "runs" / "a.safetensors"
+    inside.parent.mkdir(parents=True)
+    inside.write_bytes(b"x")
+    outside = tmp_path / "elsewhere.safetensors"
+    outside.write_bytes(b"x")
+    monkeypatch.chdir(tmp_path / "work")
+    assert portable_path(inside) == os.path.join("runs", "a.safetensors")  # absolute -> relative
+    assert portable_path("./runs/a.safetensors") == os.path.join("runs", "a.safetensors")
+    assert portable_path(outside) == str(outside)  # cannot be made relative: kept as given
+    assert portable_path("sdd") == "sdd"  # a shipped model's name, not a file here

@@ -45,6 +45,19 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
+def portable_path(path: str | Path) -> str:
+    """A path as a checkpoint should record it: relative to the working folder when it lies
+    inside it, so a run started with an absolute argument (``--vqvae /home/me/lrvq/runs/...``)
+    does not write this machine's folder names into a file that may later be shipped. A path
+    outside the working folder (or a name that is not a file, e.g. a shipped model's) is kept
+    as given."""
+    text = str(path)
+    if not os.path.exists(text):
+        return text
+    full, here = os.path.realpath(text), os.path.realpath(os.getcwd())
+    return os.path.relpath(full, here) if full.startswith(here + os.sep) else text
+
+
 def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output") -> Path:
     """The real file an output will be written to (symlinks followed); refuse unsafe targets.
 

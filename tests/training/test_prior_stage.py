@@ -1,6 +1,7 @@
 """Stage 2: the prior trains on a frozen stage-1 checkpoint; one file holds the forecaster."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -70,3 +71,12 @@ def test_prior_recipe_keys_reach_the_loop_and_ema_weights_are_saved(runs, tmp_pa
     assert all(torch.equal(ema[k], live[k]) for k in ema if k.startswith("vqvae."))
     model, _ = load_forecaster(tmp_path / "best.safetensors")  # loads as any forecaster
     assert not model.training
+
+
+def test_stage1_path_is_recorded_relative_to_the_working_folder(runs, monkeypatch):
+    """An absolute --vqvae inside the working folder must not put this machine's folder names
+    into the forecaster's metadata (which may be shipped)."""
+    root = runs[0]
+    monkeypatch.chdir(root)
+    stage = PriorStage(tiny_config("prior.epochs=1"), INFO, (root / "vqvae" / "best.safetensors").resolve())
+    assert stage.meta()["vqvae"] == str(Path("vqvae") / "best.safetensors")

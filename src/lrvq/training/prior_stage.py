@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from lrvq.checkpoints import check_dataset, load_vqvae
+from lrvq.files import portable_path
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.prior import prior_metrics
@@ -34,7 +35,7 @@ class PriorStage:
         # a prior learns the codes of its data: a VQ-VAE of another dataset is refused
         check_dataset(vq_meta, info.name, vqvae_path, hint="train the prior on a VQ-VAE of that dataset",
                       unit=info.unit)
-        self.cfg, self.info, self.vqvae_path = cfg, info, str(vqvae_path)
+        self.cfg, self.info, self.vqvae_path = cfg, info, portable_path(vqvae_path)
         # where that stage 1 itself started (``train vqvae --init``), so a forecaster file names it
         self.vqvae_init = {k: vq_meta[k] for k in ("init", "init_sha256") if k in vq_meta}
         # the architecture of stage 1 comes from its checkpoint, whatever the stage-2 config says
@@ -45,7 +46,7 @@ class PriorStage:
             from lrvq.checkpoints import init_weights
 
             meta = init_weights(self.model.denoiser, init, "denoiser")
-            self.init, self.init_sha256 = str(init), meta["init_sha256"]
+            self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
 
     def settings(self) -> LoopSettings:
         t, p = self.cfg.train, self.cfg.prior

@@ -15,6 +15,7 @@ import torch
 
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
+from lrvq.files import portable_path
 from lrvq.evaluation.reconstruction import reconstruction_metrics
 from lrvq.models.codebooks import lambda_xi as lambda_ramp
 from lrvq.models.vqvae import VQVAE
@@ -41,7 +42,7 @@ class VQVAEStage:
             from lrvq.checkpoints import init_weights
 
             meta = init_weights(self.model, init, "vqvae")
-            self.init, self.init_sha256 = str(init), meta["init_sha256"]
+            self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
             self.init_lambda_xi = float(meta.get("lambda_xi", 1.0))
 
     def settings(self) -> LoopSettings:
