@@ -6,7 +6,9 @@ this test reruns the same evaluation.
 
 What is compared how:
 
-- reconstruction (no sampling): exactly, every digit;
+- reconstruction (no sampling): to float32 rounding (relative 1e-5): no draw is involved, but the
+  order of float sums follows the CPU's vector units, so two "AMD EPYC" hosts differed in the 7th
+  digit (3.4090323 against 3.4090327 px); a model change moves it far more;
 - the same run twice on this machine: bit-identical, sampled metrics included (determinism);
 - sampled metrics against the record: float rounding differs between CPU models (the record was
   made on another CPU than, e.g., an AMD EPYC), which flips some categorical draws, so another
@@ -49,8 +51,8 @@ def test_shipped_sdd_model_reproduces_recorded_subset(shipped_sdd, tmp_path):
     assert main([*COMMAND, "--limit", "40", "--output", str(out)]) == 0
     ours, recorded = json.loads(out.read_text()), json.loads(RECORD.read_text())
     assert (ours["num_scenes"], ours["num_agents"]) == (recorded["num_scenes"], recorded["num_agents"])
-    for name in ("recon_ade", "recon_fde"):  # deterministic: every digit
-        assert ours["extra"]["reconstruction"][name] == recorded["extra"]["reconstruction"][name]
+    for name in ("recon_ade", "recon_fde"):  # no sampling: equal to float32 rounding
+        assert ours["extra"]["reconstruction"][name] == pytest.approx(recorded["extra"]["reconstruction"][name], rel=1e-5)
     for h, metrics in recorded["horizons"].items():
         for name, value in metrics.items():
             if value is None:  # joint metrics of per-agent k-means: not scene-coherent
