@@ -33,8 +33,11 @@ def test_dataset_and_carving_come_from_the_models(compare, shipped):
     assert compare.validation_of({"sdd": shipped["sdd"]}, None, None) == dict(dataset="sdd", val_by="video", **split)
     assert compare.validation_of({"nfl": shipped["nfl"]}, "nfl", "scene") == dict(dataset="nfl", val_by="scene", **split)
     # a checkpoint written before data.val_by existed was carved by scenes
-    assert "val_by" not in shipped["ethucy-eth"].meta["config"]["data"]
-    assert compare.validation_of({"eth": shipped["ethucy-eth"]}, None, "scene")["val_by"] == "scene"
+    old = copy.copy(shipped["ethucy-eth"])
+    old.meta = copy.deepcopy(old.meta)
+    old.meta["config"]["data"].pop("val_by", None)
+    assert compare.validation_of({"eth": old}, None, None)["val_by"] == "scene"
+    assert compare.validation_of({"eth": old}, None, "scene")["val_by"] == "scene"
 
 
 def test_other_splits_are_refused(compare, shipped):
