@@ -53,16 +53,26 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                 "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180` (38.1 CPU-min), then `lrvq train prior --vqvae "
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --init runs/nba-cle-c150-aux1-p180/prior/best.safetensors "
                 "--config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180 --out runs/nba-cle-p180-init/prior"),
-    "ethucy-eth": ("runs/ethucy-eth-cpu80", "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 "
-                   "train.ema_warmup=true prior.ema_warmup=true"),
+    # the 80-epoch stage 1 of runs/ethucy-eth-cpu80 trained 40 epochs more from its weights (docs/logs/ethucy-eth-c40,
+    # the log's budget), then a fresh 20-epoch stage 2 on it (docs/RECIPE_STUDY.md, rule 33)
+    "ethucy-eth": ({"vqvae": "docs/logs/ethucy-eth-c40", "prior": "docs/logs/ethucy-eth-c40"},
+                   "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 train.ema_warmup=true "
+                   "prior.ema_warmup=true` (stage 1: 80 epochs, 38.0 CPU-min), then `lrvq train vqvae --init <that model> "
+                   "--config configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=40 train.lr=1e-3 train.ema_warmup=true "
+                   "prior.ema_warmup=true train.out_dir=runs/ethucy-eth-c40` (the stage 1 below) and `lrvq train prior --vqvae "
+                   "runs/ethucy-eth-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:eth "
+                   "train.ema_warmup=true prior.ema_warmup=true --out runs/ethucy-eth-c40/prior"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
-    # stage 1 of runs/ethucy-hotel-cpu (its log lost with an older machine), stage 2 with prior.aux_weight=1 (trained on
-    # that stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-hotel-aux1
-    "ethucy-hotel": ({"vqvae": "runs/ethucy-hotel-cpu", "prior": "docs/logs/ethucy-hotel-aux1"},
-                     "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2`, "
-                     "then `lrvq train prior --vqvae <its stage 1> --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
-                     "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0"),
+    # the shipped stage 1 (runs/ethucy-hotel-cpu) trained 40 epochs more from its weights (docs/logs/ethucy-hotel-c40,
+    # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/RECIPE_STUDY.md, rule 33)
+    "ethucy-hotel": ({"vqvae": "docs/logs/ethucy-hotel-c40", "prior": "docs/logs/ethucy-hotel-c40"},
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2` "
+                     "(stage 1: 40 epochs, 26.4 CPU-min), then `lrvq train vqvae --init <that model> --config configs/ethucy-cpu.yaml "
+                     "data.dataset=ethucy:hotel train.epochs=40 train.lr=1e-3 train.ema_warmup=true prior.ema_warmup=true "
+                     "train.out_dir=runs/ethucy-hotel-c40` (the stage 1 below) and `lrvq train prior --vqvae "
+                     "runs/ethucy-hotel-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
+                     "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0 --out runs/ethucy-hotel-c40/prior"),
     # stage 1 of runs/ethucy-univ-cpu (its log lost with an older machine), stage 2 (60 epochs, trained on that
     # stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-univ-p60
     "ethucy-univ": ({"vqvae": "runs/ethucy-univ-cpu", "prior": "docs/logs/ethucy-univ-p60"},
@@ -104,7 +114,8 @@ def summarise_runs() -> None:
     stage 1 of a model whose stage 2 was retrained on it after the stage-1 run was lost)."""
     for name, (_, config) in RUNS.items():
         before = load(f"{name}_training") or {}
-        out = {"config": config}
+        # a stage-1 run restarted from (``vqvae_start``, written by hand from that run's log) stays
+        out = {"config": config, **({"vqvae_start": before["vqvae_start"]} if "vqvae_start" in before else {})}
         for stage in ("vqvae", "prior"):
             log = Path(stage_folder(name, stage)) / stage / "log.jsonl"
             if not log.exists():
@@ -333,15 +344,17 @@ def ethucy_section() -> list[str]:
     for s in ETHUCY:
         t = load(f"ethucy-{s}_training")
         if t and "prior" in t:
-            budgets.append(f"{s} {t['vqvae']['epochs']} + {t['prior']['epochs']} epochs "
-                           f"({t['vqvae']['train_seconds'] / 60:.1f} + {t['prior']['train_seconds'] / 60:.1f} min)")
+            parts = [t[k] for k in ("vqvae_start", "vqvae", "prior") if k in t]  # vqvae_start: before a restart
+            epochs = " + ".join(str(p["epochs"]) for p in parts)
+            minutes = " + ".join(f"{p['train_seconds'] / 60:.1f}" for p in parts)
+            budgets.append(f"{s} {epochs} epochs ({minutes} min)")
     if budgets:
         lines += ["Budgets (training loop, one CPU thread, other jobs sharing the cores): " + "; ".join(budgets) + ".", ""]
     def command(s: str) -> str:
         folder, config = RUNS[f"ethucy-{s}"]
         if isinstance(folder, dict):  # the stages come from two runs: fit reruns both, logs in docs/logs
-            logs = ", ".join(f if Path(f).is_dir() else f"{f} for {stage}, lost with an earlier machine"
-                             for stage, f in folder.items())
+            logs = ", ".join(dict.fromkeys(f if Path(f).is_dir() else f"{f} for {stage}, lost with an earlier machine"
+                                           for stage, f in folder.items()))  # one folder may hold both stages
             return f"{s}: `lrvq fit --config {config}` (logs: {logs})"
         return f"{s}: `lrvq fit --config {config} train.out_dir={folder}`"
 
@@ -363,6 +376,12 @@ def ethucy_section() -> list[str]:
                   + " --output docs/img/ethucy_stage1_curves.png`, and the `prior` logs for stage 2)." + note + ":", "",
                   "![ETH/UCY stage 1](img/ethucy_stage1_curves.png)",
                   "![ETH/UCY stage 2](img/ethucy_stage2_curves.png)", ""]
+    if Path("docs/img/ethucy_c40_stage1_curves.png").exists():  # the restarts of docs/RECIPE_STUDY.md, rule 33
+        lines += ["The five stage-1 restarts at the peak learning rate (40 epochs from the shipped weights; eth's and "
+                  "hotel's are the shipped stage 1s now, the other three lost on validation: docs/RECIPE_STUDY.md, last section; "
+                  "`lrvq plot --log \"eth=docs/logs/ethucy-eth-c40/vqvae/log.jsonl\" ... --output "
+                  "docs/img/ethucy_c40_stage1_curves.png`, one entry per scene):", "",
+                  "![ETH/UCY stage-1 restarts](img/ethucy_c40_stage1_curves.png)", ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines
