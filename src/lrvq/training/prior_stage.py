@@ -15,10 +15,10 @@ from typing import Any
 import torch
 
 from lrvq.checkpoints import check_dataset, load_vqvae
-from lrvq.files import portable_path
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.prior import prior_metrics
+from lrvq.files import portable_path
 from lrvq.models.lrvq import LRVQ
 from lrvq.training.loop import LoopSettings, seed_everything
 

@@ -15,8 +15,8 @@ import torch
 
 from lrvq.config import Config
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
-from lrvq.files import portable_path
 from lrvq.evaluation.reconstruction import reconstruction_metrics
+from lrvq.files import portable_path
 from lrvq.models.codebooks import lambda_xi as lambda_ramp
 from lrvq.models.vqvae import VQVAE
 from lrvq.training.loop import LoopSettings, seed_everything
