@@ -57,7 +57,7 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
     # the log's budget), then a fresh 20-epoch stage 2 on it (docs/RECIPE_STUDY.md, rule 33)
     "ethucy-eth": ({"vqvae": "docs/logs/ethucy-eth-c40", "prior": "docs/logs/ethucy-eth-c40"},
                    "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 train.ema_warmup=true "
-                   "prior.ema_warmup=true` (stage 1: 80 epochs, 38.0 CPU-min), then `lrvq train vqvae --init <that model> "
+                   "prior.ema_warmup=true` (stage 1: 80 epochs, 38.0 CPU-min), then `lrvq train vqvae --init <that model: the ethucy-eth file of commit 52d7235> "
                    "--config configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=40 train.lr=1e-3 train.ema_warmup=true "
                    "prior.ema_warmup=true train.out_dir=runs/ethucy-eth-c40` (the stage 1 below) and `lrvq train prior --vqvae "
                    "runs/ethucy-eth-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:eth "
@@ -68,7 +68,7 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
     # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/RECIPE_STUDY.md, rule 33)
     "ethucy-hotel": ({"vqvae": "docs/logs/ethucy-hotel-c40", "prior": "docs/logs/ethucy-hotel-c40"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2` "
-                     "(stage 1: 40 epochs, 26.4 CPU-min), then `lrvq train vqvae --init <that model> --config configs/ethucy-cpu.yaml "
+                     "(stage 1: 40 epochs, 26.4 CPU-min), then `lrvq train vqvae --init <that model: the ethucy-hotel file of commit 52d7235> --config configs/ethucy-cpu.yaml "
                      "data.dataset=ethucy:hotel train.epochs=40 train.lr=1e-3 train.ema_warmup=true prior.ema_warmup=true "
                      "train.out_dir=runs/ethucy-hotel-c40` (the stage 1 below) and `lrvq train prior --vqvae "
                      "runs/ethucy-hotel-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
