@@ -9,12 +9,14 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
     python bench/compare_on_val.py sdd --scenes 100000 --steps 20 \\
         --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
     python bench/compare_on_val.py sdd --time-weights 0 1.5   # per-agent k-means time weight
+    python bench/compare_on_val.py nba-cle --kmeans-restarts 1 10   # k-means runs, lowest inertia kept
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
-Without ``--temperatures`` (``--time-weights``) each model samples at its own temperature (k-means time
-weight): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
-file at 1 (0); every row records both.
+Without ``--temperatures`` (``--time-weights``, ``--kmeans-restarts``) each model samples at its own
+temperature (k-means time weight, k-means restarts): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
+file at 1 (0, 1); every row records them. Rows of one model, temperature and number of steps share one draw
+of guesses when they share ``--seed`` (the reduction has its own stream), so they differ only in the reduction.
 """
 
 from __future__ import annotations
@@ -67,6 +69,11 @@ def time_weights(model: lrvq.Forecaster, requested: list[float] | None) -> list[
     return list(requested) if requested else [model.model.kmeans_time_weight]
 
 
+def kmeans_restarts(model: lrvq.Forecaster, requested: list[int] | None) -> list[int]:
+    """The numbers of per-agent k-means runs to score a model at: those asked for, else its own."""
+    return list(requested) if requested else [model.model.kmeans_restarts]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
@@ -86,6 +93,9 @@ def main() -> None:
     ap.add_argument("--time-weights", type=float, nargs="+", default=None,
                     help="per-agent k-means time weights W (step t of T weighted by (t/T)**W; 0: the paper's "
                          "k-means; default: each model's own, i.e. a shipped model's validated one, else 0)")
+    ap.add_argument("--kmeans-restarts", type=int, nargs="+", default=None,
+                    help="per-agent k-means runs, of which the lowest-inertia one is kept (1: one run; default: "
+                         "each model's own, i.e. a shipped model's validated one, else 1)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
@@ -94,6 +104,8 @@ def main() -> None:
         ap.error("--temperatures must be positive")
     if any(not w >= 0 for w in args.time_weights or ()):
         ap.error("--time-weights must be >= 0")
+    if any(r < 1 for r in args.kmeans_restarts or ()):
+        ap.error("--kmeans-restarts must be >= 1")
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
     try:
@@ -105,15 +117,19 @@ def main() -> None:
     val = val.subset(range(min(args.scenes, len(val))))
     rows = []
     for name, model in models.items():
-        for temperature, weight, steps in itertools.product(temperatures(model, args.temperatures),
-                                                            time_weights(model, args.time_weights), args.steps):
+        for temperature, weight, restarts, steps in itertools.product(
+                temperatures(model, args.temperatures), time_weights(model, args.time_weights),
+                kmeans_restarts(model, args.kmeans_restarts), args.steps):
             model.model.sample_temperature, model.model.kmeans_time_weight = temperature, weight
+            model.model.kmeans_restarts = restarts
             t = time.time()
             r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
             label = (f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
-                     + (f", time weight {weight}" if weight else ""))
+                     + (f", time weight {weight}" if weight else "")
+                     + (f", {restarts} k-means runs" if restarts != 1 else ""))
             print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
             rows.append({"model": name, "steps": steps, "temperature": temperature, "time_weight": weight,
+                         "kmeans_restarts": restarts,
                          "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:
         args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),

@@ -118,6 +118,25 @@ def test_evaluate_time_weight_is_used_and_recorded(runs, capsys):
     assert "--time-weight is the forecaster's k-means'" in capsys.readouterr().err
 
 
+def test_evaluate_kmeans_restarts_are_used_and_recorded(runs, capsys):
+    """--kmeans-restarts reaches the per-agent k-means (the same draw, reduced with the lowest-inertia
+    of R runs) and the results file; 0, or one given to a baseline, is refused before any work."""
+    root, csv = runs
+    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 12, "--k", 3,
+            "--steps", 2, "--limit", 8, "--no-progress"]
+    assert _main(*args, "--output", root / "r1.json") == 0
+    assert _main(*args, "--kmeans-restarts", 5, "--output", root / "r5.json") == 0
+    r1, r5 = (json.loads((root / f).read_text()) for f in ("r1.json", "r5.json"))
+    assert "kmeans_restarts" not in r1["extra"]["params"] and r5["extra"]["params"]["kmeans_restarts"] == 5
+    assert r1["horizons"] != r5["horizons"]
+    with pytest.raises(SystemExit) as exit_:
+        _main(*args, "--kmeans-restarts", 0)
+    assert exit_.value.code == 2
+    capsys.readouterr()
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--kmeans-restarts", 2) == 2
+    assert "--kmeans-restarts is the forecaster's k-means'" in capsys.readouterr().err
+
+
 def test_evaluate_several_selections_from_one_draw(runs, capsys):
     root, csv = runs
     assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,

@@ -233,3 +233,49 @@ def test_time_weight_zero_is_the_papers_kmeans_and_bad_weights_are_refused():
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="time_weight"):
             select(samples, 5, "kmeans", time_weight=bad)
+
+
+def test_restarts_keep_the_lowest_inertia_run_and_the_first_run_is_the_single_one():
+    """restarts=R runs k-means R times from k-means++ inits drawn one after another and keeps,
+    per problem, the lowest-inertia run: never worse than one run (whose init it draws first),
+    better on some problems of overlapping blobs, and a single run is unchanged."""
+    g = torch.Generator().manual_seed(21)
+    centres = 3.0 * torch.randn(12, 9, 4, generator=g)  # 9 overlapping blobs, 5 clusters
+    x = blobs(12, 20, centres, 1.0, seed=22)
+    one_c, one_l = kmeans(x, 5, generator=torch.Generator().manual_seed(3))
+    again = kmeans(x, 5, generator=torch.Generator().manual_seed(3), restarts=1)
+    assert torch.equal(one_c, again[0]) and torch.equal(one_l, again[1])
+    best_c, best_l = kmeans(x, 5, generator=torch.Generator().manual_seed(3), restarts=6)
+    assert torch.equal(torch.cdist(x, best_c).argmin(-1), best_l)  # labels belong to the kept centres
+    one, best = inertia(x, one_c, one_l), inertia(x, best_c, best_l)
+    assert (best <= one).all() and (best < one * 0.999).any()
+    # each kept run is one of the runs: with restarts=6 from the same stream, the first run is the single one
+    runs = []
+    gen = torch.Generator().manual_seed(3)
+    for _ in range(6):
+        c, lab = kmeans(x, 5, generator=gen)
+        runs.append(inertia(x, c, lab))
+    assert torch.allclose(best, torch.stack(runs).min(0).values)
+
+
+def test_restarts_are_refused_when_not_a_positive_integer_or_with_given_centres():
+    x = torch.randn(2, 30, 4, generator=torch.Generator().manual_seed(0))
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError, match="restarts"):
+            kmeans(x, 3, restarts=bad)
+    with pytest.raises(ValueError, match="init"):
+        kmeans(x, 3, restarts=2, init=x[:, :3].clone())
+
+
+def test_select_passes_restarts_to_per_agent_kmeans():
+    samples = torch.randn(2, 3, 40, 6, 2, generator=torch.Generator().manual_seed(5))
+    one = select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1))
+    assert torch.equal(select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1), restarts=1), one)
+    many = select(samples, 5, "kmeans", generator=torch.Generator().manual_seed(1), restarts=4)
+    flat = samples.reshape(6, 40, 12)
+
+    def spread(cent):  # inertia of the centroids' own assignment
+        c = cent.reshape(6, 5, 12)
+        return inertia(flat, c, torch.cdist(flat, c).argmin(-1))
+
+    assert (spread(many) <= spread(one) + 1e-4).all() and not torch.equal(many, one)

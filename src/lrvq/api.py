@@ -238,7 +238,8 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
-         temperature: float | None = None, time_weight: float | None = None) -> Forecaster:
+         temperature: float | None = None, time_weight: float | None = None,
+         kmeans_restarts: int | None = None) -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
 
@@ -247,12 +248,16 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     ``prior.sample_steps`` and temperature 1. ``temperature`` (> 0) overrides either: the
     prior's x0 logits are divided by it at every reverse step (below 1: fewer, sharper modes).
     ``time_weight`` (>= 0) overrides the per-agent k-means time weight likewise (validated one, else
-    0, the paper's plain k-means; see :func:`lrvq.sampling.select`).
+    0, the paper's plain k-means; see :func:`lrvq.sampling.select`), and ``kmeans_restarts`` (>= 1)
+    the number of per-agent k-means runs of which the lowest-inertia one is kept (validated, else 1).
     """
     if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a positive number, got {temperature!r}")
     if time_weight is not None and not (math.isfinite(time_weight) and time_weight >= 0):
         raise ValueError(f"time_weight must be a number >= 0, got {time_weight!r}")
+    if kmeans_restarts is not None and (isinstance(kmeans_restarts, bool) or not isinstance(kmeans_restarts, int)
+                                        or kmeans_restarts < 1):
+        raise ValueError(f"kmeans_restarts must be an integer >= 1, got {kmeans_restarts!r}")
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
@@ -260,6 +265,7 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
         model.sample_steps = min(chosen["steps"], model.diffusion.steps)
     model.sample_temperature = float(temperature if temperature is not None else chosen.get("temperature", 1.0))
     model.kmeans_time_weight = float(time_weight if time_weight is not None else chosen.get("kmeans_time_weight", 0.0))
+    model.kmeans_restarts = int(kmeans_restarts if kmeans_restarts is not None else chosen.get("kmeans_restarts", 1))
     return Forecaster(model, meta, str(name_or_path))
 
 

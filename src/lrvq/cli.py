@@ -121,6 +121,10 @@ TIME_WEIGHT_HELP = ("per-agent k-means clusters with step t of T weighted by (t/
                     "validation for a shipped model, else 0, the paper's plain k-means)")
 
 
+KMEANS_RESTARTS_HELP = ("per-agent k-means runs, of which the lowest-inertia one is kept (default: the number chosen "
+                        "on validation for a shipped model, else 1)")
+
+
 def _selects(text: str) -> str:
     """A comma-separated list of selection methods, checked (kept as text)."""
     from lrvq.sampling import parse_selects
@@ -171,6 +175,7 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
                         "at most Psi, fewer skip steps)")
     p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
+    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
     p.add_argument("--limit", type=_positive_int, default=None,
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
@@ -203,7 +208,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             args.checkpoint, dataset=args.dataset, split=args.split, data_dir=args.data_dir,
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
             k=args.k, samples=args.samples, select=args.select, steps=args.steps, temperature=args.temperature,
-            time_weight=args.time_weight, limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device,
+            time_weight=args.time_weight, kmeans_restarts=args.kmeans_restarts, limit=args.limit, seed=args.seed,
+            batch_size=args.batch_size, device=args.device,
             progress=not args.no_progress,
             allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
         )
@@ -211,7 +217,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         if not args.method or not args.dataset:
             raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
         for flag, value, whose in (("--temperature", args.temperature, "the prior's"),
-                                   ("--time-weight", args.time_weight, "the forecaster's k-means'")):
+                                   ("--time-weight", args.time_weight, "the forecaster's k-means'"),
+                                   ("--kmeans-restarts", args.kmeans_restarts, "the forecaster's k-means'")):
             if value is not None:
                 raise UsageError(f"{flag} is {whose}: give it with --checkpoint")
         results = _evaluate_baseline(args)
@@ -252,7 +259,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
                        steps: int | None = None, temperature: float | None = None,
-                       time_weight: float | None = None, limit: int | None = None, seed: int = 0, batch_size: int | None = None,
+                       time_weight: float | None = None, kmeans_restarts: int | None = None,
+                       limit: int | None = None, seed: int = 0, batch_size: int | None = None,
                        device: str = "cpu", progress: bool = True,
                        allow_other_dataset: bool = False, resume: str | None = None):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
@@ -271,7 +279,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                                  allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
-    forecaster = lrvq.load(checkpoint, device, temperature=temperature, time_weight=time_weight)
+    forecaster = lrvq.load(checkpoint, device, temperature=temperature, time_weight=time_weight,
+                           kmeans_restarts=kmeans_restarts)
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
@@ -486,6 +495,7 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
     p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
+    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
     p.add_argument("--frame-step", type=_positive_int, default=None,
                    help="frames between two steps (default: the smallest gap within a track)")
     p.add_argument("--all-windows", action="store_true", help="forecast from every window, not only each scene's latest")
@@ -501,7 +511,8 @@ def _run_predict(args: argparse.Namespace) -> int:
 
     check_output(args.output, inputs=[args.input])
 
-    model = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight).model
+    model = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight,
+                      kmeans_restarts=args.kmeans_restarts).model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
@@ -526,6 +537,7 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive_int, default=None)
     p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
     p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
+    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")
     p.set_defaults(func=_run_plot)
@@ -571,7 +583,8 @@ def _run_plot(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.model_report import load_split
 
-    forecaster = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight)
+    forecaster = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight,
+                           kmeans_restarts=args.kmeans_restarts)
     dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
                                  args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]

@@ -87,6 +87,7 @@ def kmeans(
     generator: torch.Generator | None = None,
     init: torch.Tensor | None = None,
     local_trials: int | None = None,
+    restarts: int = 1,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Batched Lloyd k-means on ``P`` independent problems.
 
@@ -97,6 +98,9 @@ def kmeans(
         generator: seeds the k-means++ initialisation (must live on ``x.device``).
         init: optional ``(P, k, F)`` initial centres (skips k-means++).
         local_trials: k-means++ candidates per pick, see :func:`kmeans_plusplus`.
+        restarts: run k-means from this many k-means++ initialisations (drawn one after another
+            from ``generator``) and keep, per problem, the one of lowest :func:`inertia`, as
+            scikit-learn's ``n_init``; 1 is a single run. Not with ``init``.
 
     Returns:
         ``centroids (P, k, F)`` and ``labels (P, N)``, the labels being the nearest centroid
@@ -108,6 +112,23 @@ def kmeans(
     P, N, Fdim = x.shape
     if not 1 <= k <= N:
         raise ValueError(f"need 1 <= k <= N, got k={k}, N={N}")
+    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
+        raise ValueError(f"restarts must be an integer >= 1, got {restarts!r}")
+    if restarts > 1:
+        if init is not None:
+            raise ValueError("restarts > 1 draws its own initial centres: do not pass init")
+        # one restart after another (memory stays that of one run); the loop is over restarts,
+        # each batched over all P problems
+        best_c, best_labels = kmeans(x, k, iters, generator, None, local_trials)
+        best_inertia = inertia(x.float(), best_c.float(), best_labels)
+        for _ in range(restarts - 1):
+            c, labels = kmeans(x, k, iters, generator, None, local_trials)
+            score = inertia(x.float(), c.float(), labels)
+            better = score < best_inertia  # ties keep the earlier run
+            best_c = torch.where(better[:, None, None], c, best_c)
+            best_labels = torch.where(better[:, None], labels, best_labels)
+            best_inertia = torch.minimum(score, best_inertia)
+        return best_c, best_labels
     work = x if x.dtype in (torch.float32, torch.float64) else x.float()
     c = kmeans_plusplus(work, k, generator, local_trials) if init is None else init.to(work).clone()
     # A ones column makes one scatter_add_ give both the sums and the counts.
@@ -246,6 +267,7 @@ def select(
     iters: int = 20,
     agent_mask: torch.Tensor | None = None,
     time_weight: float = 0.0,
+    restarts: int = 1,
 ) -> torch.Tensor:
     """Turn ``(B, A, N, T, 2)`` sampled futures into ``(B, A, K, T, 2)`` predictions.
 
@@ -259,7 +281,8 @@ def select(
     ``time_weight`` (``kmeans`` only): per-agent k-means clusters the guesses with step ``t`` of
     ``T`` scaled by ``(t / T) ** time_weight``, so that guesses which part late, where minFDE is
     measured, fall in different clusters; each centroid is still the plain mean of its members'
-    trajectories. 0 (the default) is the paper's k-means.
+    trajectories. 0 (the default) is the paper's k-means. ``restarts`` (``kmeans`` only): keep
+    the lowest-inertia of that many k-means runs per agent (see :func:`kmeans`; 1: one run).
     """
     if samples.dim() != 5:
         raise ValueError(f"samples must be (B, A, N, T, 2), got {tuple(samples.shape)}")
@@ -276,10 +299,10 @@ def select(
     if method == "kmeans":
         flat = samples.reshape(B * A, N, T * D)
         if time_weight == 0:
-            cent, _ = kmeans(flat, k, iters=iters, generator=generator)
+            cent, _ = kmeans(flat, k, iters=iters, generator=generator, restarts=restarts)
         else:  # cluster weighted positions; the mean of weighted members / w is the plain mean
             w = time_weights(T, D, time_weight, torch.float32, samples.device)
-            cent, _ = kmeans(flat.float() * w, k, iters=iters, generator=generator)
+            cent, _ = kmeans(flat.float() * w, k, iters=iters, generator=generator, restarts=restarts)
             cent = (cent / w).to(samples.dtype)
         return cent.reshape(B, A, k, T, D)
     if method == "uniform":

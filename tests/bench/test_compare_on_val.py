@@ -80,3 +80,13 @@ def test_models_are_scored_at_their_own_time_weight_unless_told(compare, shipped
         own = validated_sampling(resolve_checkpoint(name)).get("kmeans_time_weight", 0.0)
         assert compare.time_weights(model, None) == [own]
     assert compare.time_weights(shipped["sdd"], [0.0, 1.5]) == [0.0, 1.5]
+
+
+def test_models_are_scored_at_their_own_kmeans_restarts_unless_told(compare, shipped):
+    """Likewise the number of per-agent k-means runs: a shipped model's validated one (else 1)."""
+    from lrvq.weights import resolve_checkpoint, validated_sampling
+
+    for name, model in shipped.items():
+        own = validated_sampling(resolve_checkpoint(name)).get("kmeans_restarts", 1)
+        assert compare.kmeans_restarts(model, None) == [own]
+    assert compare.kmeans_restarts(shipped["sdd"], [1, 10]) == [1, 10]

@@ -130,3 +130,31 @@ def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_
                                     allow_other_dataset=True)
     assert runs[0].extra["params"]["kmeans_time_weight"] == 0.5
     assert "kmeans_time_weight" not in runs[1].extra["params"]
+
+
+def test_validated_kmeans_restarts_are_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
+    """A "kmeans_restarts" in the validation table reaches the shipped model it names and its
+    per-agent k-means results' params; ``lrvq.load(..., kmeans_restarts=)`` overrides it; a count
+    below 1 or not an integer is refused."""
+    import json
+    import shutil
+
+    import lrvq
+    import lrvq.weights as weights
+
+    name = shipped()[0]
+    for stem in ("a", "b"):
+        shutil.copy(resolve_checkpoint(name), tmp_path / f"{stem}.safetensors")
+    (tmp_path / "sample_steps.json").write_text(json.dumps(
+        {"models": {"a": {"steps": 3, "kmeans_restarts": 10}, "b": {"steps": 4}}}))
+    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "kmeans_restarts": 10}
+    a, b = lrvq.load("a"), lrvq.load("b")
+    assert a.model.kmeans_restarts == 10 and a.predictor().params()["kmeans_restarts"] == 10
+    assert "kmeans_restarts" not in a.predictor(select="kmeans-scene").params()  # per-agent k-means only
+    assert b.model.kmeans_restarts == 1 and "kmeans_restarts" not in b.predictor().params()
+    assert lrvq.load("a", kmeans_restarts=1).model.kmeans_restarts == 1
+    assert lrvq.load("b", kmeans_restarts=4).model.kmeans_restarts == 4
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="kmeans_restarts must be an integer >= 1"):
+            lrvq.load("a", kmeans_restarts=bad)

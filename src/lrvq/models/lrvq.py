@@ -44,6 +44,8 @@ class LRVQ(nn.Module):
         # per-agent k-means weighs step t of T by (t / T) ** this (0: the paper's plain k-means;
         # lrvq.load sets a shipped model's validated one, see lrvq.sampling.select)
         self.kmeans_time_weight = 0.0
+        # per-agent k-means keeps the lowest-inertia of this many k-means++ runs (1: one run)
+        self.kmeans_restarts = 1
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
@@ -236,7 +238,8 @@ class LRVQ(nn.Module):
                 return idx, a, {"none": guesses}
             streams = selection_streams(gen, past.device)
             return idx, a, {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask,
-                                              time_weight=self.kmeans_time_weight if m == "kmeans" else 0.0)
+                                              time_weight=self.kmeans_time_weight if m == "kmeans" else 0.0,
+                                              restarts=self.kmeans_restarts if m == "kmeans" else 1)
                             for m in selects}
 
         groups = scene_chunks(agent_mask, n, budget)
@@ -348,4 +351,6 @@ class ForecastPredictor:
             params["temperature"] = self.model.sample_temperature
         if self.model.kmeans_time_weight and select == "kmeans":  # only per-agent k-means uses it
             params["kmeans_time_weight"] = self.model.kmeans_time_weight
+        if self.model.kmeans_restarts != 1 and select == "kmeans":
+            params["kmeans_restarts"] = self.model.kmeans_restarts
         return params

@@ -16,7 +16,8 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     """The sampler settings chosen for a shipped model on its VALIDATION split, recorded in
     ``sample_steps.json`` next to the weights: ``{"steps": int}`` and, where validation chose
     one, ``"temperature"`` (the prior's x0-logit temperature; absent means 1, the paper's) and
-    ``"kmeans_time_weight"`` (per-agent k-means time weight; absent means 0, the paper's k-means).
+    ``"kmeans_time_weight"`` (per-agent k-means time weight; absent means 0, the paper's k-means)
+    and ``"kmeans_restarts"`` (per-agent k-means runs, the lowest inertia kept; absent means 1).
     Empty for any other checkpoint, which keeps its config's ``prior.sample_steps``, T = 1 and plain k-means."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
@@ -29,6 +30,8 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     for key in ("temperature", "kmeans_time_weight"):
         if key in entry:
             out[key] = float(entry[key])
+    if "kmeans_restarts" in entry:
+        out["kmeans_restarts"] = int(entry["kmeans_restarts"])
     return out
 
 
