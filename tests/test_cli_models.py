@@ -348,6 +348,17 @@ def test_plot_log_metric_picks_the_validation_keys(runs, capsys):
     assert "--metric is for learning curves" in capsys.readouterr().err
 
 
+def test_plot_log_chain_continues_the_epochs(runs, capsys):
+    """``--chain`` draws the logs as one training continued; without --log it is refused."""
+    root, _ = runs
+    vq = root / "vq" / "log.jsonl"
+    assert _main("plot", "--log", f"a={vq}", f"b={vq}", "--chain", "--output", root / "chain.png") == 0
+    assert (root / "chain.png").read_bytes()[:4] == b"\x89PNG"
+    capsys.readouterr()
+    assert _main("plot", "--chain", "--output", root / "c2.png") == 2
+    assert "--chain is for learning curves" in capsys.readouterr().err and not (root / "c2.png").exists()
+
+
 def test_plot_bad_scene_index(runs, capsys):
     root, _ = runs
     assert _main("plot", "--checkpoint", root / "prior", "--scene", 999, "--output", root / "x.png") == 2

@@ -531,6 +531,9 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", nargs="+", metavar="KEY", default=(),
                    help="with --log: the validation keys to draw (default: val_recon_ade, val_loss; e.g. "
                         "val_acc_masked, which unlike val_loss does not change scale with prior.aux_weight)")
+    p.add_argument("--chain", action="store_true",
+                   help="with --log: the logs are one training continued (a run, then its restarts with --init, "
+                        "in order); each log's epochs are counted on from the end of the one before")
     p.add_argument("--k", type=_positive_int, default=20)
     p.add_argument("--samples", type=_positive_int, default=200)
     p.add_argument("--select", default="kmeans", type=_select)
@@ -574,10 +577,10 @@ def _run_plot(args: argparse.Namespace) -> int:
         twice = sorted({label for label in labels if labels.count(label) > 1})
         if twice:
             raise UsageError(f"--log: more than one log labelled {', '.join(map(repr, twice))}; give each its own LABEL=")
-        print(f"learning curves -> {plots.plot_curves(dict(specs), args.output, tuple(args.metric))}")
+        print(f"learning curves -> {plots.plot_curves(dict(specs), args.output, tuple(args.metric), args.chain)}")
         return 0
-    if args.metric:
-        raise UsageError("--metric is for learning curves: give --log as well")
+    if args.metric or args.chain:
+        raise UsageError(f"{'--metric' if args.metric else '--chain'} is for learning curves: give --log as well")
     if not args.checkpoint:
         raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
     import lrvq

@@ -49,3 +49,30 @@ def test_plot_curves_writes_a_png(tmp_path):
     path = plot_curves(logs, tmp_path / "curves" / "c.png")
     assert _is_png(path)
     assert _is_png(plot_curves({"vq": logs["vq"]}, tmp_path / "k.png", keys=("val_recon_ade",)))
+
+
+def test_plot_curves_chain_draws_each_restart_after_the_run_before(tmp_path, monkeypatch):
+    """``chain``: a restart's epochs are counted on from the end of the log before it (a run of
+    5 epochs, then a restart of 3: epochs 6-8), with a dotted line where it starts; without it
+    both start at epoch 1."""
+    import lrvq.evaluation.plots as plots
+
+    logs = {}
+    for name, n in (("run", 5), ("restart", 3)):
+        log = tmp_path / name / "log.jsonl"
+        log.parent.mkdir()
+        log.write_text("".join(json.dumps({"epoch": e, "train_loss": 1.0 / e, "val_loss": 2.0 / e}) + "\n"
+                               for e in range(1, n + 1)))
+        logs[name] = log
+    figures = []
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or save(fig, path))
+
+    def xs(fig):
+        return {line.get_label(): list(line.get_xdata()) for line in fig.axes[0].get_lines() if line.get_label() in logs}
+
+    assert _is_png(plot_curves(logs, tmp_path / "chain.png", chain=True))
+    assert xs(figures[-1]) == {"run": [1, 2, 3, 4, 5], "restart": [6, 7, 8]}
+    assert [line.get_xdata()[0] for line in figures[-1].axes[1].get_lines() if line.get_linestyle() == ":"] == [5]
+    plot_curves(logs, tmp_path / "flat.png")
+    assert xs(figures[-1]) == {"run": [1, 2, 3, 4, 5], "restart": [1, 2, 3]}

@@ -74,31 +74,48 @@ def plot_scene(past, future, predictions, agent_mask, dataset: str, path: str | 
     return _save(fig, path)
 
 
-def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, ...] = ()) -> Path:
+def plot_curves(logs: dict[str, str | Path], path: str | Path, keys: tuple[str, ...] = (),
+                chain: bool = False) -> Path:
     """Learning curves of one or more runs (label -> log.jsonl): train loss and validation score.
 
     ``keys``: the validation fields to draw (default: ``val_recon_ade`` and ``val_loss``, those a
-    log has); a log holding none of the keys asked for is an error naming the keys it has."""
+    log has); a log holding none of the keys asked for is an error naming the keys it has.
+    ``chain``: the logs are one training continued (a run, then its restarts with ``--init``, in
+    order): each log's epochs are counted on from the last epoch of the one before, so a restart
+    is drawn after the run it started from instead of over it from epoch 1."""
     runs = {label: (log, _read_log(log)) for label, log in logs.items()}  # every log checked before drawing
     for log, rows in runs.values():
         if keys and not any(k in r for r in rows for k in keys):
             have = sorted({k for r in rows for k in r if k.startswith("val")})
             raise ValueError(f"{log}: no {' or '.join(keys)} in this log (its validation keys: {', '.join(have) or 'none'})")
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for label, (_, rows) in runs.items():
-        epochs = [r["epoch"] for r in rows]
-        axes[0].plot(epochs, [r["train_loss"] for r in rows], label=label)
+    starts = _chain_starts(runs) if chain else [0] * len(runs)
+    for start, (label, (_, rows)) in zip(starts, runs.items()):
+        axes[0].plot([r["epoch"] + start for r in rows], [r["train_loss"] for r in rows], label=label)
         val_keys = keys or tuple(k for k in ("val_recon_ade", "val_loss") if any(k in r for r in rows))
         for key in val_keys:
-            pts = [(r["epoch"], r[key]) for r in rows if key in r]
+            pts = [(r["epoch"] + start, r[key]) for r in rows if key in r]
             if pts:
                 axes[1].plot(*zip(*pts), marker=".", label=f"{label} {key}")
-    axes[0].set(xlabel="epoch", ylabel="training loss", yscale="log")
+    for boundary in starts[1:] if chain else ():
+        for ax in axes:
+            ax.axvline(boundary, color="grey", lw=0.6, ls=":")
+    axes[0].set(xlabel="epoch" + (" (each log continues the one before)" if chain else ""),
+                ylabel="training loss", yscale="log")
     axes[1].set(xlabel="epoch", ylabel="validation")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     return _save(fig, path)
+
+
+def _chain_starts(runs: dict) -> list[int]:
+    """The epoch after which each log of a chain starts (0 for the first)."""
+    starts, offset = [], 0
+    for _, rows in runs.values():
+        starts.append(offset)
+        offset += max(r["epoch"] for r in rows)
+    return starts
 
 
 def _read_log(log: str | Path) -> list[dict]:
