@@ -99,42 +99,27 @@ def test_evaluate_temperature_is_used_and_recorded(runs, capsys):
     assert "--temperature is the prior's" in capsys.readouterr().err
 
 
-def test_evaluate_time_weight_is_used_and_recorded(runs, capsys):
-    """--time-weight reaches the per-agent k-means (other forecasts from the same draw) and the
-    results file; a negative one, or one given to a baseline, is refused before any work."""
+@pytest.mark.parametrize("flag, value, key, recorded, bads, message", [
+    ("--time-weight", 3, "kmeans_time_weight", 3.0, ("-1", "nan", "inf"), "number >= 0"),
+    ("--kmeans-restarts", 5, "kmeans_restarts", 5, ("0", "-2", "1.5"), "positive int"),
+])
+def test_evaluate_kmeans_knobs_are_used_and_recorded(runs, capsys, flag, value, key, recorded, bads, message):
+    """--time-weight and --kmeans-restarts reach the per-agent k-means (other forecasts from the same
+    draw) and the results file; a bad value, or one given to a baseline, is refused before any work."""
     root, csv = runs
     args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 12, "--k", 3,
             "--steps", 2, "--limit", 8, "--no-progress"]
-    assert _main(*args, "--output", root / "w0.json") == 0
-    assert _main(*args, "--time-weight", 3, "--output", root / "w3.json") == 0
-    w0, w3 = (json.loads((root / f).read_text()) for f in ("w0.json", "w3.json"))
-    assert "kmeans_time_weight" not in w0["extra"]["params"] and w3["extra"]["params"]["kmeans_time_weight"] == 3.0
-    assert w0["horizons"] != w3["horizons"]
-    for bad in ("-1", "nan", "inf"):
+    assert _main(*args, "--output", root / "plain.json") == 0
+    assert _main(*args, flag, value, "--output", root / "knob.json") == 0
+    plain, knob = (json.loads((root / f).read_text()) for f in ("plain.json", "knob.json"))
+    assert key not in plain["extra"]["params"] and knob["extra"]["params"][key] == recorded
+    assert plain["horizons"] != knob["horizons"]
+    for bad in bads:
         with pytest.raises(SystemExit) as exit_:
-            _main(*args, "--time-weight", bad)
-        assert exit_.value.code == 2 and "number >= 0" in capsys.readouterr().err
-    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--time-weight", 1) == 2
-    assert "--time-weight is the forecaster's k-means'" in capsys.readouterr().err
-
-
-def test_evaluate_kmeans_restarts_are_used_and_recorded(runs, capsys):
-    """--kmeans-restarts reaches the per-agent k-means (the same draw, reduced with the lowest-inertia
-    of R runs) and the results file; 0, or one given to a baseline, is refused before any work."""
-    root, csv = runs
-    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 12, "--k", 3,
-            "--steps", 2, "--limit", 8, "--no-progress"]
-    assert _main(*args, "--output", root / "r1.json") == 0
-    assert _main(*args, "--kmeans-restarts", 5, "--output", root / "r5.json") == 0
-    r1, r5 = (json.loads((root / f).read_text()) for f in ("r1.json", "r5.json"))
-    assert "kmeans_restarts" not in r1["extra"]["params"] and r5["extra"]["params"]["kmeans_restarts"] == 5
-    assert r1["horizons"] != r5["horizons"]
-    with pytest.raises(SystemExit) as exit_:
-        _main(*args, "--kmeans-restarts", 0)
-    assert exit_.value.code == 2
-    capsys.readouterr()
-    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--kmeans-restarts", 2) == 2
-    assert "--kmeans-restarts is the forecaster's k-means'" in capsys.readouterr().err
+            _main(*args, flag, bad)
+        assert exit_.value.code == 2 and message in capsys.readouterr().err
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", flag, 2) == 2
+    assert f"{flag} is the forecaster's k-means'" in capsys.readouterr().err
 
 
 def test_evaluate_several_selections_from_one_draw(runs, capsys):

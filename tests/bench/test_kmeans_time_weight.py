@@ -21,18 +21,27 @@ def probe():
     return module
 
 
-def test_one_draw_is_reduced_under_each_weight_and_seed(probe, monkeypatch, real_data):
-    """The guesses are drawn once per batch and shared by every (W, k-means seed): the W = 0 rows
-    are the paper's k-means of that draw, a weight changes the forecasts, and the summary's
-    changes are against W = 0."""
+@pytest.fixture
+def counted(probe, monkeypatch, real_data):
+    """nba-cle and two held-out-game windows, with every draw of guesses and every reduction
+    (its time weight and restarts) recorded."""
     model = lrvq.load("nba-cle")
     val = lrvq.load_dataset("nba-cle", "val", val_by="video").subset(range(2))
     draws, reductions = [], []
     sample = model.model.sample
     monkeypatch.setattr(model.model, "sample", lambda *a, **kw: draws.append(1) or sample(*a, **kw))
-    monkeypatch.setattr(probe, "select", lambda *a, **kw: reductions.append(kw["time_weight"]) or select(*a, **kw))
+    monkeypatch.setattr(probe, "select", lambda *a, **kw: reductions.append((kw["time_weight"], kw["restarts"]))
+                        or select(*a, **kw))
+    return model, val, draws, reductions
+
+
+def test_one_draw_is_reduced_under_each_weight_and_seed(probe, counted):
+    """The guesses are drawn once per batch and shared by every (W, k-means seed): the W = 0 rows
+    are the paper's k-means of that draw, a weight changes the forecasts, and the summary's
+    changes are against W = 0."""
+    model, val, draws, reductions = counted
     runs = probe.sweep(model, val, [0.0, 2.0], kmeans_seeds=2, seed=5, samples=30, batch_size=8, progress=False)
-    assert len(draws) == 1 and sorted(reductions) == [0.0, 0.0, 2.0, 2.0]
+    assert len(draws) == 1 and sorted(w for w, _ in reductions) == [0.0, 0.0, 2.0, 2.0]
     assert runs[(0.0, 1)][0] != runs[(2.0, 1)][0]
     rows = probe.summarise(runs)
     assert [(r["time_weight"], r["restarts"]) for r in rows] == [(0.0, 1), (2.0, 1)] and rows[0]["ade_change_pct"] == 0.0
@@ -40,18 +49,13 @@ def test_one_draw_is_reduced_under_each_weight_and_seed(probe, monkeypatch, real
     assert all(r["ade_sd"] >= 0 and r["horizon"] == "4.0" for r in rows)
 
 
-def test_restarts_are_a_second_axis_of_the_same_draw(probe, monkeypatch, real_data):
+def test_restarts_are_a_second_axis_of_the_same_draw(probe, counted):
     """--restarts R reduces the same draw with the lowest-inertia of R k-means runs: one draw for
     every (W, R), the R = 1 rows equal a sweep without restarts, and the change is against W = 0, R = 1."""
-    model = lrvq.load("nba-cle")
-    val = lrvq.load_dataset("nba-cle", "val", val_by="video").subset(range(2))
-    draws, reductions = [], []
-    sample = model.model.sample
-    monkeypatch.setattr(model.model, "sample", lambda *a, **kw: draws.append(1) or sample(*a, **kw))
-    monkeypatch.setattr(probe, "select", lambda *a, **kw: reductions.append(kw["restarts"]) or select(*a, **kw))
+    model, val, draws, reductions = counted
     runs = probe.sweep(model, val, [0.0], kmeans_seeds=2, seed=5, samples=30, batch_size=8, progress=False,
                        restarts=[1, 5])
-    assert len(draws) == 1 and sorted(reductions) == [1, 1, 5, 5]
+    assert len(draws) == 1 and sorted(r for _, r in reductions) == [1, 1, 5, 5]
     plain = probe.sweep(model, val, [0.0], kmeans_seeds=2, seed=5, samples=30, batch_size=8, progress=False)
     assert runs[(0.0, 1)] == plain[(0.0, 1)]
     rows = probe.summarise(runs)

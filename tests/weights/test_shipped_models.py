@@ -55,21 +55,27 @@ def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
     assert lrvq.load(str(copy)).model.sample_steps == own.sample_steps
 
 
-def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
-    """A "temperature" in the validation table reaches the sampler of the shipped model it names
-    (and only that one); ``lrvq.load(..., temperature=)`` overrides it; nonsense is refused."""
+def _shipped_pair(tmp_path, monkeypatch, entry_a: dict):
+    """Two copies of a shipped model, "a" with the validation-table entry ``entry_a`` and "b" with
+    steps only, as the shipped models (WEIGHTS_DIR pointed at tmp_path): the weights module."""
     import json
     import shutil
 
-    import lrvq
     import lrvq.weights as weights
 
-    name = shipped()[0]
-    shutil.copy(resolve_checkpoint(name), tmp_path / "a.safetensors")
-    shutil.copy(resolve_checkpoint(name), tmp_path / "b.safetensors")
-    (tmp_path / "sample_steps.json").write_text(json.dumps(
-        {"models": {"a": {"steps": 3, "temperature": 0.7}, "b": {"steps": 4}}}))
+    for stem in ("a", "b"):
+        shutil.copy(resolve_checkpoint(shipped()[0]), tmp_path / f"{stem}.safetensors")
+    (tmp_path / "sample_steps.json").write_text(json.dumps({"models": {"a": entry_a, "b": {"steps": 4}}}))
     monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    return weights
+
+
+def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
+    """A "temperature" in the validation table reaches the sampler of the shipped model it names
+    (and only that one); ``lrvq.load(..., temperature=)`` overrides it; nonsense is refused."""
+    import lrvq
+
+    weights = _shipped_pair(tmp_path, monkeypatch, {"steps": 3, "temperature": 0.7})
     assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "temperature": 0.7}
     a = lrvq.load("a")
     assert (a.model.sample_steps, a.model.sample_temperature) == (3, 0.7)
@@ -84,32 +90,30 @@ def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_pa
             lrvq.load("a", temperature=bad)
 
 
-def test_a_validated_time_weight_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
-    """A "kmeans_time_weight" in the validation table reaches the k-means of the shipped model
-    it names (only that one) and its results' params; ``lrvq.load(..., time_weight=)`` overrides
-    it; a negative or non-finite weight is refused."""
-    import json
-    import shutil
-
+@pytest.mark.parametrize("key, argument, chosen, default, other, bads, message", [
+    ("kmeans_time_weight", "time_weight", 1.5, 0.0, 2.0, (-1.0, float("nan"), float("inf")),
+     "time_weight must be a number >= 0"),
+    ("kmeans_restarts", "kmeans_restarts", 10, 1, 4, (0, -2, 1.5, True), "kmeans_restarts must be an integer >= 1"),
+])
+def test_a_validated_kmeans_knob_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch, key, argument,
+                                                                        chosen, default, other, bads, message):
+    """A "kmeans_time_weight" or "kmeans_restarts" in the validation table (the model's attribute of
+    the same name) reaches the per-agent k-means of the shipped model it names (only that one) and its
+    results' params; ``lrvq.load(..., time_weight= / kmeans_restarts=)`` overrides it; a value out of
+    range is refused."""
     import lrvq
-    import lrvq.weights as weights
 
-    name = shipped()[0]
-    for stem in ("a", "b"):
-        shutil.copy(resolve_checkpoint(name), tmp_path / f"{stem}.safetensors")
-    (tmp_path / "sample_steps.json").write_text(json.dumps(
-        {"models": {"a": {"steps": 3, "kmeans_time_weight": 1.5}, "b": {"steps": 4}}}))
-    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
-    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "kmeans_time_weight": 1.5}
+    weights = _shipped_pair(tmp_path, monkeypatch, {"steps": 3, key: chosen})
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, key: chosen}
     a, b = lrvq.load("a"), lrvq.load("b")
-    assert a.model.kmeans_time_weight == 1.5 and a.predictor().params()["kmeans_time_weight"] == 1.5
-    assert "kmeans_time_weight" not in a.predictor(select="kmeans-scene").params()  # per-agent k-means only
-    assert b.model.kmeans_time_weight == 0.0 and "kmeans_time_weight" not in b.predictor().params()
-    assert lrvq.load("a", time_weight=0.0).model.kmeans_time_weight == 0.0
-    assert lrvq.load("b", time_weight=2.0).model.kmeans_time_weight == 2.0
-    for bad in (-1.0, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="time_weight must be a number >= 0"):
-            lrvq.load("a", time_weight=bad)
+    assert getattr(a.model, key) == chosen and a.predictor().params()[key] == chosen
+    assert key not in a.predictor(select="kmeans-scene").params()  # per-agent k-means only
+    assert getattr(b.model, key) == default and key not in b.predictor().params()
+    assert getattr(lrvq.load("a", **{argument: default}).model, key) == default
+    assert getattr(lrvq.load("b", **{argument: other}).model, key) == other
+    for bad in bads:
+        with pytest.raises(ValueError, match=message):
+            lrvq.load("a", **{argument: bad})
 
 
 def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_path, monkeypatch):
@@ -130,31 +134,3 @@ def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_
                                     allow_other_dataset=True)
     assert runs[0].extra["params"]["kmeans_time_weight"] == 0.5
     assert "kmeans_time_weight" not in runs[1].extra["params"]
-
-
-def test_validated_kmeans_restarts_are_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
-    """A "kmeans_restarts" in the validation table reaches the shipped model it names and its
-    per-agent k-means results' params; ``lrvq.load(..., kmeans_restarts=)`` overrides it; a count
-    below 1 or not an integer is refused."""
-    import json
-    import shutil
-
-    import lrvq
-    import lrvq.weights as weights
-
-    name = shipped()[0]
-    for stem in ("a", "b"):
-        shutil.copy(resolve_checkpoint(name), tmp_path / f"{stem}.safetensors")
-    (tmp_path / "sample_steps.json").write_text(json.dumps(
-        {"models": {"a": {"steps": 3, "kmeans_restarts": 10}, "b": {"steps": 4}}}))
-    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
-    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "kmeans_restarts": 10}
-    a, b = lrvq.load("a"), lrvq.load("b")
-    assert a.model.kmeans_restarts == 10 and a.predictor().params()["kmeans_restarts"] == 10
-    assert "kmeans_restarts" not in a.predictor(select="kmeans-scene").params()  # per-agent k-means only
-    assert b.model.kmeans_restarts == 1 and "kmeans_restarts" not in b.predictor().params()
-    assert lrvq.load("a", kmeans_restarts=1).model.kmeans_restarts == 1
-    assert lrvq.load("b", kmeans_restarts=4).model.kmeans_restarts == 4
-    for bad in (0, -2, 1.5, True):
-        with pytest.raises(ValueError, match="kmeans_restarts must be an integer >= 1"):
-            lrvq.load("a", kmeans_restarts=bad)
