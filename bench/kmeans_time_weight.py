@@ -55,7 +55,7 @@ def sweep(model: lrvq.Forecaster, scenes, weights: list[float], kmeans_seeds: in
                            coherent=False)
         bar.update(int(batch.agent_mask.sum()))
     bar.close()
-    return {w: [acc.compute() for acc in runs] for w, runs in accs.items()}
+    return {key: [acc.compute() for acc in runs] for key, runs in accs.items()}
 
 
 def summarise(runs: dict) -> list[dict]:

@@ -114,22 +114,22 @@ def kmeans(
         raise ValueError(f"need 1 <= k <= N, got k={k}, N={N}")
     if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
         raise ValueError(f"restarts must be an integer >= 1, got {restarts!r}")
+    work = x if x.dtype in (torch.float32, torch.float64) else x.float()
     if restarts > 1:
         if init is not None:
             raise ValueError("restarts > 1 draws its own initial centres: do not pass init")
         # one restart after another (memory stays that of one run); the loop is over restarts,
         # each batched over all P problems
-        best_c, best_labels = kmeans(x, k, iters, generator, None, local_trials)
-        best_inertia = inertia(x.float(), best_c.float(), best_labels)
+        best_c, best_labels = kmeans(work, k, iters, generator, None, local_trials)
+        best_inertia = inertia(work, best_c, best_labels)
         for _ in range(restarts - 1):
-            c, labels = kmeans(x, k, iters, generator, None, local_trials)
-            score = inertia(x.float(), c.float(), labels)
+            c, labels = kmeans(work, k, iters, generator, None, local_trials)
+            score = inertia(work, c, labels)
             better = score < best_inertia  # ties keep the earlier run
             best_c = torch.where(better[:, None, None], c, best_c)
             best_labels = torch.where(better[:, None], labels, best_labels)
             best_inertia = torch.minimum(score, best_inertia)
-        return best_c, best_labels
-    work = x if x.dtype in (torch.float32, torch.float64) else x.float()
+        return best_c.to(x.dtype), best_labels
     c = kmeans_plusplus(work, k, generator, local_trials) if init is None else init.to(work).clone()
     # A ones column makes one scatter_add_ give both the sums and the counts.
     aug = torch.cat([work, torch.ones_like(work[..., :1])], dim=-1)  # (P, N, F+1)
