@@ -10,11 +10,18 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
         --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
     python bench/compare_on_val.py sdd --time-weights 0 1.5   # per-agent k-means time weight
     python bench/compare_on_val.py nba-cle --kmeans-restarts 1 10   # k-means runs, lowest inertia kept
+    python bench/compare_on_val.py ethucy-eth --speed-caps inf 0.62 --stretch 2   # scenes faster than training's
+    python bench/compare_on_val.py ethucy-eth --speed-caps inf 0.62 --frame-stride 2
+
+``--stretch A`` scales every validation scene about its centre by A (past and future; metrics in
+stretched units) and ``--frame-stride S`` (ETH/UCY) cuts validation windows from every S-th frame
+(a step spans S annotation steps): two validations of scenes faster than the training split's,
+where a speed cap (``LRVQ.speed_cap``) can be chosen without the test split.
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
-Without ``--temperatures`` (``--time-weights``, ``--kmeans-restarts``) each model samples at its own
-temperature (k-means time weight, k-means restarts): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
+Without ``--temperatures`` (``--time-weights``, ``--kmeans-restarts``, ``--speed-caps``) each model samples at its own
+temperature (k-means time weight, k-means restarts, speed cap): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
 file at 1 (0, 1); every row records them. Rows of one model, temperature and number of steps share one draw
 of guesses when they share ``--seed`` (the reduction has its own stream), so they differ only in the reduction.
 """
@@ -24,6 +31,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -34,6 +42,9 @@ sys.path.insert(0, str(ROOT / "src"))
 import torch  # noqa: E402
 
 import lrvq  # noqa: E402
+from lrvq.data import SceneSet  # noqa: E402
+from lrvq.data.augment import scale_scenes  # noqa: E402
+from lrvq.data.paths import DataError  # noqa: E402
 
 
 def validation_of(models: dict, dataset: str | None, val_by: str | None) -> dict:
@@ -74,6 +85,20 @@ def kmeans_restarts(model: lrvq.Forecaster, requested: list[int] | None) -> list
     return list(requested) if requested else [model.model.kmeans_restarts]
 
 
+def speed_caps(model: lrvq.Forecaster, requested: list[float] | None) -> list[float | None]:
+    """The speed caps to score a model at (None: no cap): those asked for (inf: none), else its own."""
+    if not requested:
+        return [model.model.speed_cap]
+    return [c if math.isfinite(c) else None for c in requested]
+
+
+def stretched(scenes: SceneSet, factor: float) -> SceneSet:
+    """Every scene scaled about its centre by ``factor``, past and future (positions, so speeds)."""
+    if factor == 1.0:
+        return scenes
+    return SceneSet(scale_scenes(scenes.scenes, (factor, factor), torch.Generator()), scenes.split)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
@@ -96,6 +121,13 @@ def main() -> None:
     ap.add_argument("--kmeans-restarts", type=int, nargs="+", default=None,
                     help="per-agent k-means runs, of which the lowest-inertia one is kept (1: one run; default: "
                          "each model's own, i.e. a shipped model's validated one, else 1)")
+    ap.add_argument("--speed-caps", type=float, nargs="+", default=None,
+                    help="speed caps (data units per step; inf: none): a scene whose agents' mean observed step is "
+                         "longer is forecast shrunk to it (LRVQ.speed_cap; default: each model's own, else none)")
+    ap.add_argument("--stretch", type=float, default=1.0,
+                    help="scale every validation scene about its centre by this (past and future; default 1)")
+    ap.add_argument("--frame-stride", type=int, default=1,
+                    help="ETH/UCY: validation windows from every S-th annotated frame (default 1)")
     ap.add_argument("--seed", type=int, default=0, help="sampling seed")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="JSON with every row")
@@ -106,6 +138,12 @@ def main() -> None:
         ap.error("--time-weights must be >= 0")
     if any(r < 1 for r in args.kmeans_restarts or ()):
         ap.error("--kmeans-restarts must be >= 1")
+    if any(not c > 0 for c in args.speed_caps or ()):
+        ap.error("--speed-caps must be positive (inf: none)")
+    if not (math.isfinite(args.stretch) and args.stretch > 0):
+        ap.error("--stretch must be a positive number")
+    if args.frame_stride < 1:
+        ap.error("--frame-stride must be >= 1")
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
     try:
@@ -113,26 +151,32 @@ def main() -> None:
     except ValueError as e:
         ap.error(str(e))
     args.dataset, args.val_by = split["dataset"], split["val_by"]
-    val = lrvq.load_dataset(split.pop("dataset"), "val", **split)
-    val = val.subset(range(min(args.scenes, len(val))))
+    options = {"frame_stride": args.frame_stride} if args.frame_stride != 1 else {}
+    try:
+        val = lrvq.load_dataset(split.pop("dataset"), "val", **split, **options)
+    except DataError as e:
+        ap.error(str(e))
+    val = stretched(val.subset(range(min(args.scenes, len(val)))), args.stretch)
     rows = []
     for name, model in models.items():
-        for temperature, weight, restarts, steps in itertools.product(
+        for temperature, weight, restarts, cap, steps in itertools.product(
                 temperatures(model, args.temperatures), time_weights(model, args.time_weights),
-                kmeans_restarts(model, args.kmeans_restarts), args.steps):
+                kmeans_restarts(model, args.kmeans_restarts), speed_caps(model, args.speed_caps), args.steps):
             model.model.sample_temperature, model.model.kmeans_time_weight = temperature, weight
-            model.model.kmeans_restarts = restarts
+            model.model.kmeans_restarts, model.model.speed_cap = restarts, cap
             t = time.time()
             r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
             label = (f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
                      + (f", time weight {weight}" if weight else "")
-                     + (f", {restarts} k-means runs" if restarts != 1 else ""))
+                     + (f", {restarts} k-means runs" if restarts != 1 else "")
+                     + (f", speed cap {cap}" if cap is not None else ""))
             print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
             rows.append({"model": name, "steps": steps, "temperature": temperature, "time_weight": weight,
-                         "kmeans_restarts": restarts,
+                         "kmeans_restarts": restarts, "speed_cap": cap,
                          "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:
         args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
+                                        "stretch": args.stretch, "frame_stride": args.frame_stride,
                                         "samples": args.samples, "select": args.select, "seed": args.seed, "rows": rows}, indent=1) + "\n")
 
 

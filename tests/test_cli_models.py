@@ -122,6 +122,26 @@ def test_evaluate_kmeans_knobs_are_used_and_recorded(runs, capsys, flag, value, 
     assert f"{flag} is the forecaster's k-means'" in capsys.readouterr().err
 
 
+def test_evaluate_speed_cap_is_used_and_recorded(runs, capsys):
+    """--speed-cap below every scene's speed changes every forecast and is recorded; inf is no cap
+    (the forecasts without one, bit for bit); a bad value, or one given to a baseline, is refused."""
+    root, csv = runs
+    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6, "--k", 3,
+            "--steps", 2, "--limit", 8, "--no-progress"]
+    assert _main(*args, "--output", root / "nocap.json") == 0
+    assert _main(*args, "--speed-cap", 0.05, "--output", root / "cap.json") == 0
+    assert _main(*args, "--speed-cap", "inf", "--output", root / "infcap.json") == 0
+    nocap, cap, infcap = (json.loads((root / f).read_text()) for f in ("nocap.json", "cap.json", "infcap.json"))
+    assert "speed_cap" not in nocap["extra"]["params"] and cap["extra"]["params"]["speed_cap"] == 0.05
+    assert nocap["horizons"] != cap["horizons"] and nocap["horizons"] == infcap["horizons"]
+    for bad in ("0", "-1", "nan"):
+        with pytest.raises(SystemExit) as exit_:
+            _main(*args, "--speed-cap", bad)
+        assert exit_.value.code == 2 and "positive number" in capsys.readouterr().err
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--speed-cap", 2) == 2
+    assert "--speed-cap is the forecaster's" in capsys.readouterr().err
+
+
 def test_evaluate_several_selections_from_one_draw(runs, capsys):
     root, csv = runs
     assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,

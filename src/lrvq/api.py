@@ -239,7 +239,7 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
          temperature: float | None = None, time_weight: float | None = None,
-         kmeans_restarts: int | None = None) -> Forecaster:
+         kmeans_restarts: int | None = None, speed_cap: float | None = None) -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
 
@@ -250,6 +250,9 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     ``time_weight`` (>= 0) overrides the per-agent k-means time weight likewise (validated one, else
     0, the paper's plain k-means; see :func:`lrvq.sampling.select`), and ``kmeans_restarts`` (>= 1)
     the number of per-agent k-means runs of which the lowest-inertia one is kept (validated, else 1).
+    ``speed_cap`` (> 0, data units per step) likewise: a scene whose agents' mean observed step
+    is longer is forecast shrunk to it and the forecasts stretched back (validated, else none;
+    ``math.inf``: none; see :func:`lrvq.models.lrvq.shrink_fast_scenes`).
     """
     if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a positive number, got {temperature!r}")
@@ -258,6 +261,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     if kmeans_restarts is not None and (isinstance(kmeans_restarts, bool) or not isinstance(kmeans_restarts, int)
                                         or kmeans_restarts < 1):
         raise ValueError(f"kmeans_restarts must be an integer >= 1, got {kmeans_restarts!r}")
+    if speed_cap is not None and not (speed_cap > 0):  # inf is allowed: no cap
+        raise ValueError(f"speed_cap must be a positive number (inf: no cap), got {speed_cap!r}")
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
@@ -266,6 +271,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     model.sample_temperature = float(temperature if temperature is not None else chosen.get("temperature", 1.0))
     model.kmeans_time_weight = float(time_weight if time_weight is not None else chosen.get("kmeans_time_weight", 0.0))
     model.kmeans_restarts = int(kmeans_restarts if kmeans_restarts is not None else chosen.get("kmeans_restarts", 1))
+    cap = float(speed_cap if speed_cap is not None else chosen.get("speed_cap", math.inf))
+    model.speed_cap = cap if math.isfinite(cap) else None
     return Forecaster(model, meta, str(name_or_path))
 
 

@@ -125,6 +125,38 @@ KMEANS_RESTARTS_HELP = ("per-agent k-means runs, of which the lowest-inertia one
                         "on validation for a shipped model, else 1)")
 
 
+def _speed_cap(text: str) -> float:
+    value = float(text)
+    if not value > 0:  # inf allowed: no cap
+        raise argparse.ArgumentTypeError(f"must be a positive number (inf: no cap), got {text}")
+    return value
+
+
+_speed_cap.__name__ = "speed cap"
+SPEED_CAP_HELP = ("a scene whose agents' mean observed step (data units per step) is longer is forecast shrunk to "
+                  "it, the forecasts stretched back (default: the cap chosen on validation for a shipped model, "
+                  "else none; inf: none)")
+
+# The forecaster's sampling / reduction knobs: flag, lrvq.load keyword, type, help, whose knob it is.
+SAMPLER_FLAGS = (
+    ("--temperature", "temperature", _temperature, TEMPERATURE_HELP, "the prior's"),
+    ("--time-weight", "time_weight", _time_weight, TIME_WEIGHT_HELP, "the forecaster's k-means'"),
+    ("--kmeans-restarts", "kmeans_restarts", _positive_int, KMEANS_RESTARTS_HELP, "the forecaster's k-means'"),
+    ("--speed-cap", "speed_cap", _speed_cap, SPEED_CAP_HELP, "the forecaster's"),
+)
+
+
+def _add_sampler_flags(p: argparse.ArgumentParser) -> None:
+    """--temperature, --time-weight, --kmeans-restarts, --speed-cap: overrides of lrvq.load."""
+    for flag, _, kind, help_text, _ in SAMPLER_FLAGS:
+        p.add_argument(flag, type=kind, default=None, help=help_text)
+
+
+def _sampler_overrides(args: argparse.Namespace) -> dict:
+    """The sampler flags given, as keyword arguments of :func:`lrvq.load` (None: the model's own)."""
+    return {key: getattr(args, key) for _, key, _, _, _ in SAMPLER_FLAGS}
+
+
 def _selects(text: str) -> str:
     """A comma-separated list of selection methods, checked (kept as text)."""
     from lrvq.sampling import parse_selects
@@ -173,9 +205,7 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive_int, default=None,
                    help="reverse diffusion steps (default: the checkpoint's prior.sample_steps; "
                         "at most Psi, fewer skip steps)")
-    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
-    p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
-    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
+    _add_sampler_flags(p)
     p.add_argument("--limit", type=_positive_int, default=None,
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
@@ -207,19 +237,16 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         results = checkpoint_results(
             args.checkpoint, dataset=args.dataset, split=args.split, data_dir=args.data_dir,
             val_fraction=args.val_fraction, split_seed=args.split_seed, reconstruct=args.reconstruct,
-            k=args.k, samples=args.samples, select=args.select, steps=args.steps, temperature=args.temperature,
-            time_weight=args.time_weight, kmeans_restarts=args.kmeans_restarts, limit=args.limit, seed=args.seed,
-            batch_size=args.batch_size, device=args.device,
+            k=args.k, samples=args.samples, select=args.select, steps=args.steps, sampler=_sampler_overrides(args),
+            limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device,
             progress=not args.no_progress,
             allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
         )
     else:
         if not args.method or not args.dataset:
             raise UsageError("give --dataset and --method for a baseline, or --checkpoint")
-        for flag, value, whose in (("--temperature", args.temperature, "the prior's"),
-                                   ("--time-weight", args.time_weight, "the forecaster's k-means'"),
-                                   ("--kmeans-restarts", args.kmeans_restarts, "the forecaster's k-means'")):
-            if value is not None:
+        for flag, key, _, _, whose in SAMPLER_FLAGS:
+            if getattr(args, key) is not None:
                 raise UsageError(f"{flag} is {whose}: give it with --checkpoint")
         results = _evaluate_baseline(args)
     from lrvq.evaluation.report import format_table, output_paths
@@ -258,16 +285,15 @@ def _evaluate_baseline(args: argparse.Namespace):
 def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: str = "test",
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
                        reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
-                       steps: int | None = None, temperature: float | None = None,
-                       time_weight: float | None = None, kmeans_restarts: int | None = None,
-                       limit: int | None = None, seed: int = 0, batch_size: int | None = None,
+                       steps: int | None = None, sampler: dict | None = None, limit: int | None = None, seed: int = 0, batch_size: int | None = None,
                        device: str = "cpu", progress: bool = True,
                        allow_other_dataset: bool = False, resume: str | None = None):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
     the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes (a list of
-    them when ``select`` names several methods, comma-separated). ``resume``: a progress file
-    (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
+    them when ``select`` names several methods, comma-separated). ``sampler``: keyword arguments of
+    :func:`lrvq.load` (temperature, time_weight, kmeans_restarts, speed_cap). ``resume``: a progress
+    file (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
     import lrvq
     from lrvq.checkpoints import read_checkpoint
     from lrvq.evaluation.model_report import load_split, reconstruction_report
@@ -279,8 +305,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                                  allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
-    forecaster = lrvq.load(checkpoint, device, temperature=temperature, time_weight=time_weight,
-                           kmeans_restarts=kmeans_restarts)
+    forecaster = lrvq.load(checkpoint, device, **(sampler or {}))
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
@@ -493,9 +518,7 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
                    help="N -> K: kmeans (per agent), kmeans-scene, medoid-scene, uniform, none (N = K); "
                         "the output's coherent column says whether rows with one sample index form one scene future")
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
-    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
-    p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
-    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
+    _add_sampler_flags(p)
     p.add_argument("--frame-step", type=_positive_int, default=None,
                    help="frames between two steps (default: the smallest gap within a track)")
     p.add_argument("--all-windows", action="store_true", help="forecast from every window, not only each scene's latest")
@@ -511,8 +534,7 @@ def _run_predict(args: argparse.Namespace) -> int:
 
     check_output(args.output, inputs=[args.input])
 
-    model = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight,
-                      kmeans_restarts=args.kmeans_restarts).model
+    model = lrvq.load(args.checkpoint, **_sampler_overrides(args)).model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
@@ -538,9 +560,7 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=_positive_int, default=200)
     p.add_argument("--select", default="kmeans", type=_select)
     p.add_argument("--steps", type=_positive_int, default=None)
-    p.add_argument("--temperature", type=_temperature, default=None, help=TEMPERATURE_HELP)
-    p.add_argument("--time-weight", type=_time_weight, default=None, help=TIME_WEIGHT_HELP)
-    p.add_argument("--kmeans-restarts", type=_positive_int, default=None, help=KMEANS_RESTARTS_HELP)
+    _add_sampler_flags(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")
     p.set_defaults(func=_run_plot)
@@ -586,8 +606,7 @@ def _run_plot(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.model_report import load_split
 
-    forecaster = lrvq.load(args.checkpoint, temperature=args.temperature, time_weight=args.time_weight,
-                           kmeans_restarts=args.kmeans_restarts)
+    forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
     dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
                                  args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]

@@ -1,12 +1,14 @@
 """bench/compare_on_val.py: the validation split is the models' own, never one they trained on."""
 
 import copy
+import re
 import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 import lrvq
 
@@ -90,3 +92,39 @@ def test_models_are_scored_at_their_own_kmeans_restarts_unless_told(compare, shi
         own = validated_sampling(resolve_checkpoint(name)).get("kmeans_restarts", 1)
         assert compare.kmeans_restarts(model, None) == [own]
     assert compare.kmeans_restarts(shipped["sdd"], [1, 10]) == [1, 10]
+
+
+def test_models_are_scored_at_their_own_speed_cap_unless_told(compare, shipped):
+    from lrvq.weights import resolve_checkpoint, validated_sampling
+
+    for name, model in shipped.items():
+        assert compare.speed_caps(model, None) == [validated_sampling(resolve_checkpoint(name)).get("speed_cap")]
+    assert compare.speed_caps(shipped["sdd"], [float("inf"), 0.6]) == [None, 0.6]
+
+
+def test_stretched_scales_every_scene_about_its_centre(compare):
+    from lrvq.data.augment import scene_centre
+    from lrvq.data.stats import scene_step_length
+    from tests.synthetic import scenes
+
+    val = scenes(5, max_agents=3, seed=2)
+    twice = compare.stretched(val, 2.0).scenes
+    b, m = val.scenes, val.scenes.agent_mask
+    torch.testing.assert_close(scene_step_length(twice.past, m), 2 * scene_step_length(b.past, m))
+    torch.testing.assert_close(scene_centre(twice.past, m), scene_centre(b.past, m))
+    centre = scene_centre(b.past, m)
+    torch.testing.assert_close((twice.future - centre)[m], 2 * (b.future - centre)[m])
+    assert compare.stretched(val, 1.0) is val
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--frame-stride", "2"], "unknown option.*frame_stride.*'sdd'"),
+    (["--frame-stride", "0"], "--frame-stride must be >= 1"),
+    (["--stretch", "0"], "--stretch must be a positive number"),
+    (["--speed-caps", "0"], "--speed-caps must be positive"),
+])
+def test_bad_validation_transforms_are_refused_before_scoring(tmp_path, flags, message):
+    out = tmp_path / "val.json"
+    r = subprocess.run([sys.executable, str(SCRIPT), "sdd", *flags, "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and re.search(message, r.stderr) and not out.exists()

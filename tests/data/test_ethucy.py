@@ -43,6 +43,26 @@ def test_runs_never_cross_files(tmp_path):
     assert len(window_ethucy([a, b])["counts"]) == 0
 
 
+def test_frame_stride_windows_every_other_frame_of_each_phase(tmp_path):
+    """frame_stride 2: windows of 20 steps over every second distinct frame, each phase (even and
+    odd frames) in turn; a step spans two annotation steps, so the dataset's step and horizon double."""
+    f = write_tracks(tmp_path / "a.txt", {1: (0, 42), 2: (0, 42)})  # 42 frames: 21 per phase, 2 windows each
+    two = window_ethucy([f], frame_stride=2)
+    assert two["counts"].tolist() == [2, 2, 2, 2]
+    assert two["past"][:, 0, 0].tolist() == [0.0, 0.0, 2.0, 2.0, 1.0, 1.0, 3.0, 3.0]  # even phase, then odd
+    assert np.array_equal(two["future"][0, :, 0], np.arange(16, 40, 2))  # x = frame index: steps of 2
+    assert np.array_equal(window_ethucy([f], frame_stride=1)["past"], window_ethucy([f])["past"])
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(DataError, match="frame_stride must be an integer >= 1"):
+            window_ethucy([f], frame_stride=bad)
+    info = dataset_info("ethucy:eth", frame_stride=2)
+    assert (info.step_seconds, info.horizons, info.future_len) == (0.8, (9.6,), 12)
+    write_tracks(tmp_path / "ethucy" / "eth" / "val" / "a_val.txt", {1: (0, 42), 2: (0, 42)})
+    val = load_dataset("ethucy:eth", "val", data_dir=tmp_path, frame_stride=2)
+    assert len(val) == 4 and val.info.step_seconds == 0.8
+    assert len(load_dataset("ethucy:eth", "val", data_dir=tmp_path)) == 23  # stride 1 (cached apart)
+
+
 def test_no_window_gives_an_empty_set(tmp_path):
     write_tracks(tmp_path / "ethucy" / "zara1" / "test" / "x.txt", {1: (0, 5)})
     s = load_dataset("ethucy:zara1", "test", data_dir=tmp_path)

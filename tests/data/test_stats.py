@@ -2,9 +2,10 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from lrvq.data import DatasetInfo, SceneSet, load_dataset, pack_scenes
-from lrvq.data.stats import describe
+from lrvq.data.stats import describe, scene_step_length
 
 INFO = DatasetInfo("toy", 0.5, "m", 2, 2, (1.0,))
 
@@ -21,6 +22,11 @@ def test_counts_and_speeds():
     assert d["speed"]["mean"] == pytest.approx(2.0)
     assert d["speed"]["p50"] == pytest.approx(2.0) and d["speed"]["max"] == pytest.approx(4.0)
     assert d["unit"] == "m" and d["split"] == "test"
+    # per scene, the agents' mean observed step (pasts only, unit per step): 1 and (0 + 2) / 2
+    assert d["scene_step"] == {"p50": 1.0, "p90": 1.0, "p99": 1.0, "max": 1.0}
+    b = s.scenes
+    assert scene_step_length(b.past, b.agent_mask).tolist() == [1.0, 1.0]
+    assert scene_step_length(b.past, b.agent_mask & torch.tensor([[True, False], [False, True]])).tolist() == [1.0, 2.0]
 
 
 def test_empty_set():
@@ -28,6 +34,7 @@ def test_empty_set():
     s = SceneSet(pack_scenes(empty, empty, INFO), "val")
     d = describe(s)
     assert d["scenes"] == 0 and d["agents"] == 0 and math.isnan(d["speed"]["mean"])
+    assert math.isnan(d["scene_step"]["p50"])
 
 
 def test_real_sdd(real_data):

@@ -272,3 +272,63 @@ def test_sampling_temperature_sharpens_the_code_draws():
     assert ForecastPredictor(model).params().get("temperature") is None
     model.sample_temperature = 0.5
     assert ForecastPredictor(model).params()["temperature"] == 0.5
+
+
+def _speeds(past, mask):
+    from lrvq.data.stats import scene_step_length
+
+    return scene_step_length(past, mask)
+
+
+def test_shrink_fast_scenes_moves_only_scenes_above_the_cap_and_is_undone_exactly():
+    from lrvq.models.lrvq import shrink_fast_scenes
+
+    batch = _batch(6, seed=3)
+    past, mask = batch.past * torch.tensor([1.0, 4.0, 1.0, 6.0, 0.5, 3.0])[:, None, None, None], batch.agent_mask
+    speed = _speeds(past, mask)
+    cap = float(speed.median())
+    shrunk, back = shrink_fast_scenes(past, mask, cap)
+    fast = speed > cap
+    assert fast.any() and (~fast).any()
+    assert torch.equal(shrunk[~fast], past[~fast])  # slower scenes: bit for bit
+    torch.testing.assert_close(_speeds(shrunk, mask)[fast], torch.full((int(fast.sum()),), cap))
+    # each scene's centre stays put; the undo maps the shrunk past back onto the past
+    m = mask[..., None].float()
+    centre = lambda p: (p[:, :, -1] * m).sum(1) / m.sum(1)  # noqa: E731
+    torch.testing.assert_close(centre(shrunk), centre(past))
+    idx = torch.arange(len(past))
+    undone = back(shrunk[:, :, None], idx)[:, :, 0]  # (B, A, 1, Tp, 2): a forecast-shaped tensor
+    torch.testing.assert_close(undone[mask], past[mask], atol=1e-5, rtol=0)
+    same, back_none = shrink_fast_scenes(past, mask, None)
+    assert same is past and back_none(past, idx) is past
+
+
+def test_a_speed_cap_forecasts_fast_scenes_as_their_shrunk_copies_and_leaves_the_rest():
+    """With a cap, a fast scene's forecasts are the stretched-back forecasts of the scene shrunk to the
+    cap (same per-scene seeds); a scene below the cap gets the forecasts it gets without one."""
+    from lrvq.models.lrvq import shrink_fast_scenes
+    from lrvq.rng import SceneRNG
+
+    model = _model().eval()
+    batch = _batch(4, seed=5)
+    past = batch.past * torch.tensor([1.0, 5.0, 1.0, 5.0])[:, None, None, None]
+    mask = batch.agent_mask
+    speed = _speeds(past, mask)
+    cap = float(speed[[0, 2]].max()) * 1.01  # scenes 1 and 3 are above it, 0 and 2 below
+
+    def run(p, cap):
+        model.speed_cap = cap
+        rng = SceneRNG.from_keys(7, range(len(p)))
+        return model.forecast(p, mask, k=2, num_samples=5, select="kmeans", steps=2, generator=rng)
+
+    plain, capped = run(past, None), run(past, cap)
+    shrunk, back = shrink_fast_scenes(past, mask, cap)
+    by_hand = back(run(shrunk, None), torch.arange(4))
+    slow, fast = mask.clone(), mask.clone()
+    slow[[1, 3]] = False
+    fast[[0, 2]] = False
+    assert torch.equal(capped[slow], plain[slow])
+    torch.testing.assert_close(capped[fast], by_hand[fast], atol=1e-4, rtol=0)
+    assert not torch.allclose(capped[fast], plain[fast])
+    assert (capped[~mask] == 0).all()  # padding stays zero
+    model.speed_cap = None

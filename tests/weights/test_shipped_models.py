@@ -116,6 +116,25 @@ def test_a_validated_kmeans_knob_is_applied_by_load_and_can_be_overridden(tmp_pa
             lrvq.load("a", **{argument: bad})
 
 
+def test_a_validated_speed_cap_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch):
+    """A "speed_cap" in the validation table reaches the model it names (every selection records it);
+    ``lrvq.load(..., speed_cap=)`` overrides it, ``inf`` turning it off; nonsense is refused."""
+    import lrvq
+
+    weights = _shipped_pair(tmp_path, monkeypatch, {"steps": 3, "speed_cap": 0.6})
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "speed_cap": 0.6}
+    a, b = lrvq.load("a"), lrvq.load("b")
+    assert a.model.speed_cap == 0.6 and b.model.speed_cap is None
+    for select in ("kmeans", "kmeans-scene"):
+        assert a.predictor(select=select).params()["speed_cap"] == 0.6
+        assert "speed_cap" not in b.predictor(select=select).params()
+    assert lrvq.load("a", speed_cap=float("inf")).model.speed_cap is None
+    assert lrvq.load("b", speed_cap=0.3).model.speed_cap == 0.3
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="speed_cap must be a positive number"):
+            lrvq.load("a", speed_cap=bad)
+
+
 def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_path, monkeypatch):
     """One draw scored by several selections: only the per-agent k-means results carry the
     time weight (the scene-level reductions never use it)."""

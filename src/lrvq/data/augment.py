@@ -18,10 +18,11 @@ import torch
 from lrvq.data.batch import SceneBatch
 
 
-def _centre(batch: SceneBatch) -> torch.Tensor:
+def scene_centre(past: torch.Tensor, agent_mask: torch.Tensor) -> torch.Tensor:
     """(B, 1, 1, 2): the mean last observed position of each scene's real agents."""
-    m = batch.agent_mask.unsqueeze(-1).float()  # (B,A,1)
-    return ((batch.past[:, :, -1] * m).sum(1) / m.sum(1).clamp_min(1))[:, None, None]
+    m = agent_mask.unsqueeze(-1).to(past.dtype)  # (B,A,1)
+    return ((past[:, :, -1] * m).sum(1) / m.sum(1).clamp_min(1))[:, None, None]
+
 
 
 def rotate_scenes(batch: SceneBatch, max_degrees: float, generator: torch.Generator) -> SceneBatch:
@@ -33,7 +34,7 @@ def rotate_scenes(batch: SceneBatch, max_degrees: float, generator: torch.Genera
     cos, sin = angle.cos(), angle.sin()
     rot = torch.stack([torch.stack([cos, -sin], -1), torch.stack([sin, cos], -1)], -2)  # (B,2,2)
     rot = rot.to(batch.past.device)
-    centre = _centre(batch)
+    centre = scene_centre(batch.past, batch.agent_mask)
 
     def turn(x: torch.Tensor) -> torch.Tensor:
         return torch.einsum("bij,batj->bati", rot, x - centre) + centre
@@ -53,7 +54,7 @@ def scale_scenes(batch: SceneBatch, scale_range: tuple[float, float], generator:
     u = torch.rand(batch.num_scenes, generator=generator)
     factor = torch.exp(math.log(low) + u * (math.log(high) - math.log(low)))
     factor = factor.to(batch.past.device)[:, None, None, None]
-    centre = _centre(batch)
+    centre = scene_centre(batch.past, batch.agent_mask)
 
     def stretch(x: torch.Tensor) -> torch.Tensor:
         return (x - centre) * factor + centre

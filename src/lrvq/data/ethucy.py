@@ -92,12 +92,18 @@ def ethucy_files(data_dir: Path, scene: str, folder: str) -> list[Path]:
     return files
 
 
-def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, min_agents: int = 2):
+def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, min_agents: int = 2,
+                  frame_stride: int = 1):
     """Social-GAN windows of all ``files`` (runs never cross files): flat arrays and counts.
 
     ``video`` gives each scene the index of its file in ``files``: every file is one recording
     (biwi_hotel, crowds_zara01, students001, ...), so validation can hold out whole recordings.
+    ``frame_stride`` S > 1 keeps every S-th distinct frame (each of the S phases in turn), so a
+    step spans S annotation steps: real tracks whose people move S times as far per step, the
+    same recordings seen at a coarser rate (a validation for speeds the training never saw).
     """
+    if isinstance(frame_stride, bool) or not isinstance(frame_stride, int) or frame_stride < 1:
+        raise DataError(f"frame_stride must be an integer >= 1, got {frame_stride!r}")
     length = past_len + future_len
     parts, counts, video = [], [], []
     for k, path in enumerate(files):
@@ -110,10 +116,13 @@ def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, mi
         rank, ped, xy = rank[order], ped[order], xy[order]
         if np.any((ped[1:] == ped[:-1]) & (rank[1:] == rank[:-1])):
             raise DataError(f"{path}: a pedestrian has two rows in one frame")
-        w = cut_windows(np.zeros(len(ped), np.int64), ped, rank, length, length - 1, min_agents)
-        parts.append(gather(xy, w.rows, length))
-        counts.append(w.counts)
-        video.append(np.full(len(w.counts), k, np.int64))
+        for phase in range(frame_stride):  # rows stay sorted by (ped, rank) within a phase
+            keep = rank % frame_stride == phase
+            p, r, q = ped[keep], rank[keep] // frame_stride, xy[keep]
+            w = cut_windows(np.zeros(len(p), np.int64), p, r, length, length - 1, min_agents)
+            parts.append(gather(q, w.rows, length))
+            counts.append(w.counts)
+            video.append(np.full(len(w.counts), k, np.int64))
     traj = np.concatenate(parts) if parts else np.zeros((0, length, 2), np.float32)
     return {
         "past": traj[:, :past_len],

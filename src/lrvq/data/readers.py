@@ -38,7 +38,7 @@ _INFO = {
 # Options each reader accepts, with defaults. For csv only the first four change the windows.
 _OPTIONS: dict[str, dict[str, Any]] = {
     "sdd": {},
-    "ethucy": {"min_agents": 2},
+    "ethucy": {"min_agents": 2, "frame_stride": 1},
     "nfl": {"nfl_2017_only": False},
     "nba": {},
     "nba-cle": {},
@@ -80,8 +80,10 @@ def dataset_info(spec: str, **reader_options: Any) -> DatasetInfo:
     """
     kind, arg = _parse(spec)
     opts = _options(kind, reader_options)
-    if kind == "ethucy":
-        return replace(_INFO["ethucy"], name=f"ethucy:{arg}")
+    if kind == "ethucy":  # frame_stride S: a step spans S annotation steps (0.4 S s)
+        info, stride = _INFO["ethucy"], opts["frame_stride"]
+        return replace(info, name=f"ethucy:{arg}", step_seconds=round(info.step_seconds * stride, 6),
+                       horizons=tuple(round(h * stride, 6) for h in info.horizons))
     if kind == "csv":
         step, future = float(opts["step_seconds"]), int(opts["future_len"])
         return DatasetInfo(f"csv:{arg}", step, str(opts["unit"]), int(opts["past_len"]), future,
@@ -114,7 +116,8 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
         return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(path))
     if kind == "ethucy":
         files = ethucy.ethucy_files(root, arg, source)
-        build = lambda: ethucy.window_ethucy(files, min_agents=int(opts["min_agents"]))  # noqa: E731
+        build = lambda: ethucy.window_ethucy(files, min_agents=int(opts["min_agents"]),  # noqa: E731
+                                             frame_stride=opts["frame_stride"])
         return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
     path = _sports_file(kind, root, source)
     if kind == "nfl":

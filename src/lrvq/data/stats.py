@@ -8,6 +8,15 @@ import torch
 from .batch import SceneSet
 
 
+def scene_step_length(past: torch.Tensor, agent_mask: torch.Tensor) -> torch.Tensor:
+    """(B,) each scene's speed as the model sees it: its real agents' mean observed step length
+    (unit per step; NaN steps count as 0, a scene without real agents is 0). What
+    ``LRVQ.speed_cap`` compares with."""
+    m = agent_mask.to(past.dtype)
+    step = (past[:, :, 1:] - past[:, :, :-1]).norm(dim=-1).mean(-1)  # (B, A)
+    return (torch.nan_to_num(step) * m).sum(1) / m.sum(1).clamp_min(1)
+
+
 def describe(scenes: SceneSet) -> dict:
     """Scenes, agents, agents per scene and per-step speed (unit/s) over past+future.
 
@@ -24,6 +33,11 @@ def describe(scenes: SceneSet) -> dict:
 
     def stat(fn):
         return float(fn(speed)) if not empty else float("nan")
+
+    scene_step = scene_step_length(b.past, mask).to(torch.float64).numpy()
+
+    def quantile(q):
+        return round(float(np.quantile(scene_step, q)), 4) if len(scenes) else float("nan")
 
     return {
         "name": info.name,
@@ -45,4 +59,5 @@ def describe(scenes: SceneSet) -> dict:
             "p99": stat(lambda s: np.percentile(s, 99)),
             "max": stat(np.max),
         },
+        "scene_step": {"p50": quantile(0.5), "p90": quantile(0.9), "p99": quantile(0.99), "max": quantile(1.0)},
     }

@@ -15,6 +15,8 @@ from typing import Sequence
 import torch
 from torch import Tensor, nn
 
+from lrvq.data.augment import scene_centre
+from lrvq.data.stats import scene_step_length
 from lrvq.diffusion import MaskAndReplaceDiffusion
 from lrvq.memory import retain_freed_memory
 from lrvq.models.blocks import AgentLayout
@@ -46,6 +48,9 @@ class LRVQ(nn.Module):
         self.kmeans_time_weight = 0.0
         # per-agent k-means keeps the lowest-inertia of this many k-means++ runs (1: one run)
         self.kmeans_restarts = 1
+        # a scene whose agents' mean observed step length is above this (data units per step) is
+        # forecast shrunk to it, the forecasts stretched back (None: never; see shrink_fast_scenes)
+        self.speed_cap: float | None = None
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
@@ -242,6 +247,7 @@ class LRVQ(nn.Module):
                                               restarts=self.kmeans_restarts if m == "kmeans" else 1)
                             for m in selects}
 
+        past, stretch_back = shrink_fast_scenes(past, agent_mask, self.speed_cap)
         groups = scene_chunks(agent_mask, n, budget)
         # groups with their own per-scene generators share nothing: run them side by side on
         # single-threaded workers (lrvq.parallel); a plain generator is consumed in group order
@@ -249,11 +255,39 @@ class LRVQ(nn.Module):
         for idx, a, preds in map_on_threads(forecast_group, groups, None if parallel else 1):
             mask = agent_mask[idx, :a, None, None, None]
             for method, pred in preds.items():
-                outs[method][idx, :a] = torch.where(mask, pred, torch.zeros((), dtype=pred.dtype))
+                outs[method][idx, :a] = torch.where(mask, stretch_back(pred, idx), torch.zeros((), dtype=pred.dtype))
         if not all(bool(torch.isfinite(out).all()) for out in outs.values()):
             raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
                              "or extreme coordinates, or the weights are damaged); nothing was written")
         return outs
+
+
+def shrink_fast_scenes(past: Tensor, agent_mask: Tensor, cap: float | None):
+    """Map scenes faster than the training ever showed into its range: (shrunk past, stretch_back).
+
+    A scene whose real agents' mean observed step length is above ``cap`` is scaled about the
+    centre of their last observed positions by ``cap / speed``, so it moves at ``cap``;
+    ``stretch_back(pred, idx)`` maps forecasts (n, a, ..., T, 2) of scenes ``idx`` back by the
+    inverse scaling. Every other scene (and ``cap=None``) is left exactly as it was. The model
+    only sees offsets, so this is a change of units per scene: a scene twice as fast as any in
+    training is forecast as one at the training's speeds, at twice the size.
+    """
+    if cap is None:
+        return past, lambda pred, idx: pred
+    speed = scene_step_length(past, agent_mask)
+    factor = torch.where(speed > cap, cap / speed.clamp_min(1e-12), torch.ones_like(speed))  # (B,)
+    centre = scene_centre(past, agent_mask)[:, 0, 0]  # (B, 2)
+    centre = torch.where(factor[:, None] < 1, centre, torch.zeros_like(centre))
+    shrunk = torch.where((factor < 1)[:, None, None, None],
+                         centre[:, None, None] + factor[:, None, None, None] * (past - centre[:, None, None]), past)
+
+    def stretch_back(pred: Tensor, idx: Tensor) -> Tensor:
+        f, c = factor[idx], centre[idx]
+        shape = (len(idx),) + (1,) * (pred.dim() - 2) + (2,)
+        out = c.view(shape) + (pred - c.view(shape)) / f.view(shape[:-1] + (1,))
+        return torch.where((f < 1).view(shape[:-1] + (1,)), out, pred)
+
+    return shrunk, stretch_back
 
 
 def selection_streams(generator: torch.Generator | SceneRNG | None, device: torch.device):
@@ -353,4 +387,6 @@ class ForecastPredictor:
             params["kmeans_time_weight"] = self.model.kmeans_time_weight
         if self.model.kmeans_restarts != 1 and select == "kmeans":
             params["kmeans_restarts"] = self.model.kmeans_restarts
+        if self.model.speed_cap is not None:
+            params["speed_cap"] = self.model.speed_cap
         return params
