@@ -80,23 +80,29 @@ def test_evaluate_forecaster(runs, capsys):
     assert "prior code accuracy" in capsys.readouterr().out
 
 
-def test_evaluate_temperature_is_used_and_recorded(runs, capsys):
-    """--temperature reaches the sampler (other forecasts, same seed) and the results file;
-    a non-positive one, or one given to a baseline, is refused before any work."""
+@pytest.mark.parametrize("flag, value, off, key, whose", [
+    ("--temperature", 0.25, "1", "temperature", "the prior's"),
+    ("--speed-cap", 0.05, "inf", "speed_cap", "the forecaster's"),  # 0.05: below every synthetic scene's speed
+])
+def test_evaluate_sampler_knobs_are_used_and_recorded(runs, capsys, flag, value, off, key, whose):
+    """--temperature and --speed-cap reach the sampler (other forecasts, same seed) and the results
+    file; their neutral value (T = 1, cap inf) gives the forecasts without the flag; a non-positive
+    one, or one given to a baseline, is refused before any work."""
     root, csv = runs
     args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6, "--k", 3,
             "--steps", 2, "--limit", 8, "--no-progress"]
-    assert _main(*args, "--output", root / "t1.json") == 0
-    assert _main(*args, "--temperature", 0.25, "--output", root / "t025.json") == 0
-    t1, t025 = (json.loads((root / f).read_text()) for f in ("t1.json", "t025.json"))
-    assert "temperature" not in t1["extra"]["params"] and t025["extra"]["params"]["temperature"] == 0.25
-    assert t1["horizons"] != t025["horizons"]
+    assert _main(*args, "--output", root / "plain.json") == 0
+    assert _main(*args, flag, value, "--output", root / "knob.json") == 0
+    assert _main(*args, flag, off, "--output", root / "off.json") == 0
+    plain, knob, neutral = (json.loads((root / f).read_text()) for f in ("plain.json", "knob.json", "off.json"))
+    assert key not in plain["extra"]["params"] and knob["extra"]["params"][key] == value
+    assert plain["horizons"] != knob["horizons"] and plain["horizons"] == neutral["horizons"]
     for bad in ("0", "-1", "nan"):
         with pytest.raises(SystemExit) as exit_:
-            _main(*args, "--temperature", bad)
+            _main(*args, flag, bad)
         assert exit_.value.code == 2 and "positive number" in capsys.readouterr().err
-    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--temperature", 0.5) == 2
-    assert "--temperature is the prior's" in capsys.readouterr().err
+    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", flag, 0.5) == 2
+    assert f"{flag} is {whose}:" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("flag, value, key, recorded, bads, message", [
@@ -120,26 +126,6 @@ def test_evaluate_kmeans_knobs_are_used_and_recorded(runs, capsys, flag, value, 
         assert exit_.value.code == 2 and message in capsys.readouterr().err
     assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", flag, 2) == 2
     assert f"{flag} is the forecaster's k-means'" in capsys.readouterr().err
-
-
-def test_evaluate_speed_cap_is_used_and_recorded(runs, capsys):
-    """--speed-cap below every scene's speed changes every forecast and is recorded; inf is no cap
-    (the forecasts without one, bit for bit); a bad value, or one given to a baseline, is refused."""
-    root, csv = runs
-    args = ["evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6, "--k", 3,
-            "--steps", 2, "--limit", 8, "--no-progress"]
-    assert _main(*args, "--output", root / "nocap.json") == 0
-    assert _main(*args, "--speed-cap", 0.05, "--output", root / "cap.json") == 0
-    assert _main(*args, "--speed-cap", "inf", "--output", root / "infcap.json") == 0
-    nocap, cap, infcap = (json.loads((root / f).read_text()) for f in ("nocap.json", "cap.json", "infcap.json"))
-    assert "speed_cap" not in nocap["extra"]["params"] and cap["extra"]["params"]["speed_cap"] == 0.05
-    assert nocap["horizons"] != cap["horizons"] and nocap["horizons"] == infcap["horizons"]
-    for bad in ("0", "-1", "nan"):
-        with pytest.raises(SystemExit) as exit_:
-            _main(*args, "--speed-cap", bad)
-        assert exit_.value.code == 2 and "positive number" in capsys.readouterr().err
-    assert _main("evaluate", "--dataset", f"csv:{csv}", "--method", "cv", "--speed-cap", 2) == 2
-    assert "--speed-cap is the forecaster's" in capsys.readouterr().err
 
 
 def test_evaluate_several_selections_from_one_draw(runs, capsys):
