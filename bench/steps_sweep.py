@@ -49,8 +49,8 @@ def choose(rows: list[dict], samples: int = 200, tolerance: float = 0.01) -> dic
 
 def write_defaults(results: dict, path: Path) -> None:
     """The chosen steps per shipped model, read by ``lrvq.load`` (lrvq.weights); a model's
-    validated sampling temperature and k-means time weight, each chosen separately
-    (bench/compare_on_val.py --temperatures, --time-weights), are kept (the sweep itself samples at
+    validated sampling temperature, k-means time weight and restarts and speed cap, each chosen
+    separately (bench/compare_on_val.py --temperatures, --time-weights, ...), are kept (the sweep itself samples at
     them, through ``lrvq.load``)."""
     table = json.loads(path.read_text()) if path.is_file() else {}
     table["source"] = ("bench/steps_sweep.py: at N = 200, the fewest reverse steps within 1% of the best "
@@ -59,7 +59,7 @@ def write_defaults(results: dict, path: Path) -> None:
     for name, entry in results["datasets"].items():
         if "chosen" in entry:
             kept = {k: v for k, v in models.get(name, {}).items()
-                    if k in ("temperature", "kmeans_time_weight")}  # each chosen by its own rule
+                    if k in ("temperature", "kmeans_time_weight", "kmeans_restarts", "speed_cap")}  # each chosen by its own rule
             models[name] = {"steps": entry["chosen"]["steps"], **kept, "val_ade20": entry["chosen"]["ade20"],
                             "val_scenes": entry["scenes"], "val_agents": entry["agents"]}
     write_json_atomic(path, table)

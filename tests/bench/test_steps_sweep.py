@@ -15,10 +15,11 @@ def _module():
 
 
 def test_write_defaults_takes_the_fewest_steps_within_tolerance_and_keeps_a_temperature(tmp_path):
-    """... and a k-means time weight: both were chosen by their own rules, not by the sweep."""
+    """... and a k-means time weight, restarts and a speed cap: each chosen by its own rule, not by the sweep."""
     sweep = _module()
     table = tmp_path / "sample_steps.json"
-    table.write_text(json.dumps({"models": {"a": {"steps": 20, "temperature": 0.8, "kmeans_time_weight": 1.5, "source": "old"},
+    table.write_text(json.dumps({"models": {"a": {"steps": 20, "temperature": 0.8, "kmeans_time_weight": 1.5,
+                                                  "kmeans_restarts": 4, "speed_cap": 0.7, "source": "old"},
                                             "b": {"steps": 5}}}))
     rows = [{"samples": 200, "steps": 5, "ade20": 1.05}, {"samples": 200, "steps": 10, "ade20": 1.005},
             {"samples": 200, "steps": 20, "ade20": 1.0}, {"samples": 50, "steps": 2, "ade20": 0.5}]
@@ -27,6 +28,6 @@ def test_write_defaults_takes_the_fewest_steps_within_tolerance_and_keeps_a_temp
     sweep.write_defaults({"datasets": {"a": {"chosen": chosen, "scenes": 3, "agents": 7},
                                        "b": {"chosen": chosen, "scenes": 3, "agents": 7}}}, table)
     models = json.loads(table.read_text())["models"]
-    assert models["a"] == {"steps": 10, "temperature": 0.8, "kmeans_time_weight": 1.5, "val_ade20": 1.005,
-                           "val_scenes": 3, "val_agents": 7}
+    assert models["a"] == {"steps": 10, "temperature": 0.8, "kmeans_time_weight": 1.5, "kmeans_restarts": 4,
+                           "speed_cap": 0.7, "val_ade20": 1.005, "val_scenes": 3, "val_agents": 7}
     assert models["b"] == {"steps": 10, "val_ade20": 1.005, "val_scenes": 3, "val_agents": 7}
