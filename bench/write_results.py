@@ -289,6 +289,17 @@ def figures(key: str) -> list[str]:
         "", f"(`lrvq plot --checkpoint {key} --scene {scene} --output docs/img/{pngs[0].name}`)", ""]
 
 
+def ethucy_sampler() -> str:
+    """The reverse steps, temperature and speed cap each ETH/UCY model was scored with (its results' params)."""
+    def knobs(params: dict) -> str:
+        return (f"{params['steps']} reverse steps" + (f", temperature {params['temperature']}" if "temperature" in params else "")
+                + (f", speed cap {params['speed_cap']:.4g} m per step" if "speed_cap" in params else ""))
+    each = {s: knobs(r["extra"]["params"]) for s in ETHUCY if (r := load(f"ethucy-{s}_lrvq_kmeans"))}
+    common = max(set(each.values()), key=list(each.values()).count) if each else ""
+    others = [f"{s} {k}" for s, k in each.items() if k != common]
+    return common + (" (" + "; ".join(others) + ": chosen on validation, docs/BENCHMARKS.md)" if others else "")
+
+
 def ethucy_section() -> list[str]:
     """One row per held-out scene: each scene has its own model, scored on (the first scenes
     of) its test split, with the baselines on exactly the same scenes."""
@@ -330,7 +341,7 @@ def ethucy_section() -> list[str]:
               "Every scene is scored on its whole test split.")
     lines = ["## ETH/UCY (leave one scene out, metres; not in the paper)", "",
              "One model per held-out scene, trained on the other scenes (Social-GAN split, windows with at "
-             f"least 2 pedestrians). {scored} minADE/minFDE at 4.8 s, K = 20, 10 reverse steps.", "",
+             f"least 2 pedestrians). {scored} minADE/minFDE at 4.8 s, K = 20, {ethucy_sampler()}.", "",
              "| held-out scene | scored | lrvq 200 -> 20 k-means (per agent) | lrvq scene k-means | joint "
              "| lrvq 20 uniform of 200 | joint | lrvq N = K = 20 | joint "
              "| CV (1 sample) | sampled CV (K=20) | joint | *published: MART (full test)* |",
