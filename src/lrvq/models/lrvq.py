@@ -269,15 +269,14 @@ def shrink_fast_scenes(past: Tensor, agent_mask: Tensor, cap: float | None):
     centre of their last observed positions by ``cap / speed``, so it moves at ``cap``;
     ``stretch_back(pred, idx)`` maps forecasts (n, a, ..., T, 2) of scenes ``idx`` back by the
     inverse scaling. Every other scene (and ``cap=None``) is left exactly as it was. The model
-    only sees offsets, so this is a change of units per scene: a scene twice as fast as any in
-    training is forecast as one at the training's speeds, at twice the size.
+    only sees offsets, so this is a change of units per scene: a scene twice as fast as the cap
+    is forecast as its half-size copy, which moves at the cap, and the forecasts doubled.
     """
     if cap is None:
         return past, lambda pred, idx: pred
     speed = scene_step_length(past, agent_mask)
     factor = torch.where(speed > cap, cap / speed.clamp_min(1e-12), torch.ones_like(speed))  # (B,)
     centre = scene_centre(past, agent_mask)[:, 0, 0]  # (B, 2)
-    centre = torch.where(factor[:, None] < 1, centre, torch.zeros_like(centre))
     shrunk = torch.where((factor < 1)[:, None, None, None],
                          centre[:, None, None] + factor[:, None, None, None] * (past - centre[:, None, None]), past)
 
