@@ -178,6 +178,31 @@ def test_predict(runs, capsys):
     assert f"{len(table)} rows (9 agent-windows" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("command", ["evaluate", "predict", "plot"])
+def test_forecasting_commands_take_every_sampler_flag(command):
+    """--temperature, --time-weight, --kmeans-restarts and --speed-cap on each forecasting command,
+    passed to lrvq.load under their keyword names (None when not given: the model's own)."""
+    parser = cli.build_parser()
+    base = {"evaluate": ["--checkpoint", "x"], "predict": ["--checkpoint", "x", "--input", "a.csv", "--output", "b.csv"],
+            "plot": ["--checkpoint", "x", "--scene", "0", "--output", "c.png"]}[command]
+    given = parser.parse_args([command, *base, "--temperature", "0.5", "--time-weight", "1", "--kmeans-restarts", "3",
+                               "--speed-cap", "inf"])
+    assert cli._sampler_overrides(given) == {"temperature": 0.5, "time_weight": 1.0, "kmeans_restarts": 3,
+                                             "speed_cap": float("inf")}
+    assert set(cli._sampler_overrides(parser.parse_args([command, *base])).values()) == {None}
+
+
+def test_predict_with_a_speed_cap_writes_other_forecasts(runs):
+    root, csv = runs
+    args = ["predict", "--checkpoint", root / "prior", "--input", csv, "--k", 3, "--samples", 6, "--steps", 2,
+            "--no-progress"]
+    assert _main(*args, "--output", root / "p_plain.csv") == 0
+    assert _main(*args, "--speed-cap", 0.05, "--output", root / "p_cap.csv") == 0
+    plain, cap = pd.read_csv(root / "p_plain.csv"), pd.read_csv(root / "p_cap.csv")
+    assert plain[["scene", "agent_id", "frame"]].equals(cap[["scene", "agent_id", "frame"]])
+    assert not np.allclose(plain[["x", "y"]], cap[["x", "y"]])
+
+
 def test_export_half_precision_loads_and_forecasts(runs, capsys):
     """``lrvq export``: float16 weights, no optimizer state, about half the size; the copy loads
     into a float32 model whose weights match the original to float16 precision."""
