@@ -290,14 +290,17 @@ def figures(key: str) -> list[str]:
 
 
 def ethucy_sampler() -> str:
-    """The reverse steps, temperature and speed cap each ETH/UCY model was scored with (its results' params)."""
-    def knobs(params: dict) -> str:
-        return (f"{params['steps']} reverse steps" + (f", temperature {params['temperature']}" if "temperature" in params else "")
-                + (f", speed cap {params['speed_cap']:.4g} m per step" if "speed_cap" in params else ""))
+    """The reverse steps, temperature and speed cap each ETH/UCY model was scored with (its results' params):
+    the most common setting, then each model's differences from it."""
+    def knobs(params: dict) -> tuple[str, ...]:
+        return (f"{params['steps']} reverse steps",) + ((f"temperature {params['temperature']}",) if "temperature" in params else ()) \
+            + ((f"speed cap {params['speed_cap']:.4g} m per step",) if "speed_cap" in params else ())
     each = {s: knobs(r["extra"]["params"]) for s in ETHUCY if (r := load(f"ethucy-{s}_lrvq_kmeans"))}
-    common = max(set(each.values()), key=list(each.values()).count) if each else ""
-    others = [f"{s} {k}" for s, k in each.items() if k != common]
-    return common + (" (" + "; ".join(others) + ": chosen on validation, docs/BENCHMARKS.md)" if others else "")
+    if not each:
+        return ""
+    common = max(set(each.values()), key=list(each.values()).count)
+    others = [f"{s} " + ", ".join(k for k in knob if k not in common) for s, knob in each.items() if knob != common]
+    return ", ".join(common) + (" (" + "; ".join(others) + ": chosen on validation, docs/BENCHMARKS.md)" if others else "")
 
 
 def ethucy_section() -> list[str]:
