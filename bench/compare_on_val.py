@@ -43,7 +43,7 @@ import torch  # noqa: E402
 
 import lrvq  # noqa: E402
 from lrvq.data import SceneSet  # noqa: E402
-from lrvq.data.augment import scale_scenes  # noqa: E402
+from lrvq.data.augment import stretch_scenes  # noqa: E402
 from lrvq.data.paths import DataError  # noqa: E402
 
 
@@ -96,7 +96,7 @@ def stretched(scenes: SceneSet, factor: float) -> SceneSet:
     """Every scene scaled about its centre by ``factor``, past and future (positions, so speeds)."""
     if factor == 1.0:
         return scenes
-    return SceneSet(scale_scenes(scenes.scenes, (factor, factor), torch.Generator()), scenes.split)
+    return SceneSet(stretch_scenes(scenes.scenes, factor), scenes.split)
 
 
 def main() -> None:

@@ -52,8 +52,13 @@ def scale_scenes(batch: SceneBatch, scale_range: tuple[float, float], generator:
     if low == high == 1.0:
         return batch
     u = torch.rand(batch.num_scenes, generator=generator)
-    factor = torch.exp(math.log(low) + u * (math.log(high) - math.log(low)))
-    factor = factor.to(batch.past.device)[:, None, None, None]
+    return stretch_scenes(batch, torch.exp(math.log(low) + u * (math.log(high) - math.log(low))))
+
+
+def stretch_scenes(batch: SceneBatch, factor: torch.Tensor | float) -> SceneBatch:
+    """Stretch scene b about its centre by ``factor[b]`` (or every scene by one number), past and future."""
+    factor = torch.as_tensor(factor, dtype=batch.past.dtype, device=batch.past.device).expand(batch.num_scenes)
+    factor = factor[:, None, None, None]
     centre = scene_centre(batch.past, batch.agent_mask)
 
     def stretch(x: torch.Tensor) -> torch.Tensor:
