@@ -12,11 +12,16 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
     python bench/compare_on_val.py nba-cle --kmeans-restarts 1 10   # k-means runs, lowest inertia kept
     python bench/compare_on_val.py ethucy-eth --speed-caps inf 0.62 --stretch 2   # scenes faster than training's
     python bench/compare_on_val.py ethucy-eth --speed-caps inf 0.62 --frame-stride 2
+    python bench/compare_on_val.py runs/cv-eth-zara-r0 runs/cv-eth-zara-r1 --held-out \
+        --scenes 300 --scene-seed 380 --steps 10   # runs trained with data.hold_out=zara
 
 ``--stretch A`` scales every validation scene about its centre by A (past and future; metrics in
 stretched units) and ``--frame-stride S`` (ETH/UCY) cuts validation windows from every S-th frame
 (a step spans S annotation steps): two validations of scenes faster than the training split's,
-where a speed cap (``LRVQ.speed_cap``) can be chosen without the test split.
+where a speed cap (``LRVQ.speed_cap``) can be chosen without the test split. ``--held-out``
+scores runs trained with ``data.hold_out=<location>`` (ETH/UCY) on that location's whole
+recordings: leave-one-location-out cross-validation inside the training data. ``--scene-seed``
+draws the ``--scenes`` scenes at random instead of taking the first ones.
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
@@ -54,20 +59,32 @@ def validation_of(models: dict, dataset: str | None, val_by: str | None) -> dict
     otherwise be scored on scenes it trained on). -> keyword arguments of ``lrvq.load_dataset``."""
     def own(m) -> tuple:
         data = m.meta["config"]["data"]
-        return (m.dataset, data.get("val_by", "scene"), data.get("val_fraction", 0.1), data.get("split_seed", 0))
+        return (m.dataset, data.get("val_by", "scene"), data.get("val_fraction", 0.1), data.get("split_seed", 0),
+                data.get("hold_out", ""))
 
     splits = {name: own(m) for name, m in models.items()}
     if len(set(splits.values())) > 1:
         raise ValueError("the models were trained on different fit splits, so no validation split is held out "
-                         "from all of them: " + ", ".join(f"{n}: {d} (val_by={v}, val_fraction={f}, split_seed={s})"
-                                                         for n, (d, v, f, s) in splits.items()))
-    (own_dataset, own_val_by, val_fraction, split_seed), = set(splits.values())
+                         "from all of them: " + ", ".join(f"{n}: {d} (val_by={v}, val_fraction={f}, split_seed={s}"
+                                                         + (f", hold_out={h})" if h else ")")
+                                                         for n, (d, v, f, s, h) in splits.items()))
+    (own_dataset, own_val_by, val_fraction, split_seed, hold_out), = set(splits.values())
     if dataset is not None and dataset != own_dataset:
         raise ValueError(f"--dataset {dataset}: the models were trained on {own_dataset}")
     if val_by is not None and val_by != own_val_by:
         raise ValueError(f"--val-by {val_by}: the models' validation split is carved with val_by={own_val_by}; "
                          f"another carving would score them on scenes they trained on")
-    return {"dataset": own_dataset, "val_by": own_val_by, "val_fraction": val_fraction, "split_seed": split_seed}
+    return {"dataset": own_dataset, "val_by": own_val_by, "val_fraction": val_fraction, "split_seed": split_seed,
+            **({"hold_out": hold_out} if hold_out else {})}
+
+
+def pick_scenes(scenes: SceneSet, n: int, seed: int | None) -> SceneSet:
+    """The first ``n`` scenes, or with ``seed`` ``n`` drawn at random (all when there are fewer)."""
+    if n >= len(scenes):
+        return scenes
+    if seed is None:
+        return scenes.subset(range(n))
+    return scenes.subset(sorted(torch.randperm(len(scenes), generator=torch.Generator().manual_seed(seed))[:n].tolist()))
 
 
 def temperatures(model: lrvq.Forecaster, requested: list[float] | None) -> list[float]:
@@ -104,7 +121,13 @@ def main() -> None:
     ap.add_argument("models", nargs="+", help="shipped names, .safetensors files or run folders")
     ap.add_argument("--dataset", default=None,
                     help="default: the models' own (they must share one); another is refused")
-    ap.add_argument("--scenes", type=int, default=200, help="first N validation scenes")
+    ap.add_argument("--scenes", type=int, default=200, help="first N validation scenes (see --scene-seed)")
+    ap.add_argument("--scene-seed", type=int, default=None,
+                    help="draw the --scenes N scenes at random with this seed instead of taking the first N")
+    ap.add_argument("--held-out", action="store_true",
+                    help="score models trained with data.hold_out=<location> (ETH/UCY) on that location's "
+                         "whole recordings instead of their validation split: leave-one-location-out "
+                         "cross-validation inside the training data (the dataset's test/ is never read)")
     ap.add_argument("--steps", type=int, nargs="+", default=[10, 20])
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--select", default="kmeans")
@@ -151,12 +174,15 @@ def main() -> None:
     except ValueError as e:
         ap.error(str(e))
     args.dataset, args.val_by = split["dataset"], split["val_by"]
+    if args.held_out and "hold_out" not in split:
+        ap.error("--held-out: the models were not trained with data.hold_out, so they hold out no location")
     options = {"frame_stride": args.frame_stride} if args.frame_stride != 1 else {}
-    try:
-        val = lrvq.load_dataset(split.pop("dataset"), "val", **split, **options)
+    scored = "held-out" if args.held_out else "val"
+    try:  # a hold_out dataset's "test" split is the held-out location of its training data
+        val = lrvq.load_dataset(split.pop("dataset"), "test" if args.held_out else "val", **split, **options)
     except DataError as e:
         ap.error(str(e))
-    val = stretched(val.subset(range(min(args.scenes, len(val)))), args.stretch)
+    val = stretched(pick_scenes(val, args.scenes, args.scene_seed), args.stretch)
     rows = []
     for name, model in models.items():
         for temperature, weight, restarts, cap, steps in itertools.product(
@@ -175,7 +201,8 @@ def main() -> None:
                          "kmeans_restarts": restarts, "speed_cap": cap,
                          "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:
-        args.out.write_text(json.dumps({"dataset": args.dataset, "split": "val", "val_by": args.val_by, "scenes": len(val),
+        args.out.write_text(json.dumps({"dataset": args.dataset, "split": scored, "val_by": args.val_by,
+                                        "hold_out": split.get("hold_out", ""), "scenes": len(val), "scene_seed": args.scene_seed,
                                         "stretch": args.stretch, "frame_stride": args.frame_stride,
                                         "samples": args.samples, "select": args.select, "seed": args.seed, "rows": rows}, indent=1) + "\n")
 

@@ -16,6 +16,7 @@ from lrvq.config import RANGES, Config, ConfigError
     ("train.seed=-1", r"train\.seed must be an integer in \[0, 2\^32\)"),
     ("data.val_fraction=1", r"data\.val_fraction must be in \[0, 1\)"),
     ("data.val_by=game", r"data\.val_by must be one of scene, video"),
+    ("data.hold_out=zara1", r"data\.hold_out must be one of , eth, hotel, univ, zara"),
     ("model.dropout=1.5", r"model\.dropout must be in \[0, 1\)"),
     ("model.heads=3", r"model\.d_model \(64\) must be a multiple of model\.heads \(3\)"),
     ("model.scale=0", r"model\.scale must be > 0"),

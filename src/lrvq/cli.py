@@ -76,6 +76,9 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
     parser.add_argument("--val-by", default="scene", choices=("scene", "video"),
                         help="carve val by whole scenes or whole videos (sdd, ethucy) or games (nba-cle, nfl) (default: scene; "
                              "a checkpoint's own setting wins)")
+    parser.add_argument("--hold-out", default="", choices=("", "eth", "hotel", "univ", "zara"),
+                        help="ETH/UCY: leave this training location out of train and val and use its whole "
+                             "recordings as the test split (cross-validation; a checkpoint's own setting wins)")
     parser.add_argument("--allow-other-dataset", action="store_true",
                         help="score a checkpoint on a dataset of another family or unit (a warning, not an error)")
 
@@ -83,8 +86,9 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
 def _load(args: argparse.Namespace, split: str):
     from lrvq.data import load_dataset
 
-    return load_dataset(args.dataset, split, data_dir=args.data_dir,
-                        val_fraction=args.val_fraction, split_seed=args.split_seed, val_by=args.val_by)
+    return load_dataset(args.dataset, split, data_dir=args.data_dir, val_fraction=args.val_fraction,
+                        split_seed=args.split_seed, val_by=args.val_by,
+                        **({"hold_out": args.hold_out} if args.hold_out else {}))
 
 
 def _positive_int(text: str) -> int:
@@ -277,7 +281,8 @@ def _evaluate_baseline(args: argparse.Namespace):
     return lrvq.evaluate(
         args.method, sceneset, args.k, seed=args.seed, fit=fit, dataset=args.dataset,
         batch_size=args.batch_size or 256, device=args.device, progress=not args.no_progress,
-        extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed, "val_by": args.val_by},
+        extra={"val_fraction": args.val_fraction, "split_seed": args.split_seed, "val_by": args.val_by,
+               **({"hold_out": args.hold_out} if args.hold_out else {})},
         resume=args.progress_file,
     )
 
@@ -384,7 +389,8 @@ def _fit_val(cfg):
     from lrvq.data import load_dataset
 
     d = cfg.data
-    kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed, val_by=d.val_by)
+    kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed, val_by=d.val_by,
+              **d.reader_options())
     return load_dataset(d.dataset, "fit", **kw), load_dataset(d.dataset, "val", **kw)
 
 

@@ -26,6 +26,11 @@ class DataConfig:
     val_fraction: float = 0.1  # fraction of training scenes held out for model selection
     split_seed: int = 0
     val_by: str = "scene"  # carve val by whole scenes, or "video" (held-out SDD videos, ETH/UCY recordings, NBA/NFL games, as test)
+    hold_out: str = ""  # ETH/UCY: a training location (eth, hotel, univ, zara) left out of train and val; it is then the test split
+
+    def reader_options(self) -> dict:
+        """Reader options the data settings imply (only ``hold_out`` so far)."""
+        return {"hold_out": self.hold_out} if self.hold_out else {}
 
 
 @dataclass
@@ -312,6 +317,7 @@ _SELECTS = (_valid_selects, "one of " + ", ".join(_SELECT_NAMES) + ", or a comma
 RANGES: dict[str, tuple] = {
     "data.val_fraction": _FRACTION,
     "data.split_seed": _SEED, "data.val_by": _one_of("scene", "video"),
+    "data.hold_out": _one_of("", "eth", "hotel", "univ", "zara"),
     "data.dataset": (lambda v: bool(v.strip()), "a dataset spec"),
     "model.d_model": _at_least(1), "model.heads": _at_least(1), "model.mlp_dim": _at_least(1),
     "model.dropout": _FRACTION, "model.layers": _at_least(1),

@@ -56,6 +56,31 @@ def test_other_splits_are_refused(compare, shipped):
         compare.validation_of({"sdd": shipped["sdd"], "seed1": other_seed}, None, None)
 
 
+def test_a_held_out_location_is_part_of_the_split(compare, shipped):
+    fold = copy.copy(shipped["ethucy-eth"])
+    fold.meta = copy.deepcopy(fold.meta)
+    fold.meta["config"]["data"]["hold_out"] = "zara"
+    assert compare.validation_of({"fold": fold}, None, None) == dict(
+        dataset="ethucy:eth", val_by="scene", val_fraction=0.1, split_seed=0, hold_out="zara")
+    assert "hold_out" not in compare.validation_of({"eth": shipped["ethucy-eth"]}, None, None)
+    with pytest.raises(ValueError, match="different fit splits.*hold_out=zara"):  # it trained on other scenes
+        compare.validation_of({"fold": fold, "eth": shipped["ethucy-eth"]}, None, None)
+
+
+def test_scenes_are_the_first_n_or_a_seeded_draw(compare):
+    from tests.synthetic import scenes as synthetic_scenes
+
+    scenes = synthetic_scenes(20)
+    first = compare.pick_scenes(scenes, 5, None)
+    assert torch.equal(first.scenes.past, scenes.scenes.past[:5])
+    drawn = compare.pick_scenes(scenes, 5, 3)
+    again = compare.pick_scenes(scenes, 5, 3)
+    assert len(drawn) == 5 and torch.equal(drawn.scenes.past, again.scenes.past)
+    assert not torch.equal(drawn.scenes.past, first.scenes.past)
+    assert not torch.equal(drawn.scenes.past, compare.pick_scenes(scenes, 5, 4).scenes.past)
+    assert len(compare.pick_scenes(scenes, 50, 3)) == 20
+
+
 def test_the_script_stops_before_scoring(tmp_path):
     out = tmp_path / "val.json"
     r = subprocess.run([sys.executable, str(SCRIPT), "sdd", "nfl", "--out", str(out)],
@@ -122,6 +147,7 @@ def test_stretched_scales_every_scene_about_its_centre(compare):
     (["--frame-stride", "0"], "--frame-stride must be >= 1"),
     (["--stretch", "0"], "--stretch must be a positive number"),
     (["--speed-caps", "0"], "--speed-caps must be positive"),
+    (["--held-out"], "--held-out: the models were not trained with data.hold_out"),
 ])
 def test_bad_validation_transforms_are_refused_before_scoring(tmp_path, flags, message):
     out = tmp_path / "val.json"

@@ -109,6 +109,34 @@ def test_val_by_video_holds_out_whole_recordings(tmp_path):
     assert len(load_dataset("ethucy:eth", "fit", data_dir=tmp_path)) == 12
 
 
+def test_hold_out_a_location_is_leave_one_scene_out_inside_training(tmp_path):
+    # eth's folder trains on hotel (2 peds per window) and zara (3 and 4 peds per window)
+    root = tmp_path / "ethucy" / "eth"
+    write_tracks(root / "train" / "biwi_hotel_train.txt", {1: (0, 22), 2: (0, 22)})  # 3 windows
+    write_tracks(root / "val" / "biwi_hotel_val.txt", {1: (30, 21), 2: (30, 21)})  # 2
+    write_tracks(root / "train" / "crowds_zara01_train.txt", {p: (0, 23) for p in (1, 2, 3)})  # 4
+    write_tracks(root / "val" / "crowds_zara01_val.txt", {p: (30, 21) for p in (1, 2, 3)})  # 2
+    write_tracks(root / "train" / "crowds_zara02_train.txt", {p: (0, 24) for p in (1, 2, 3, 4)})  # 5, no val file
+    write_tracks(root / "test" / "biwi_eth.txt", {1: (0, 20), 2: (0, 20)})
+    load = lambda split, **kw: load_dataset("ethucy:eth", split, data_dir=tmp_path, **kw)  # noqa: E731
+    agents = lambda s: sorted(set(s.scenes.agent_mask.sum(1).tolist()))  # noqa: E731
+    zara = {s: load(s, hold_out="zara") for s in ("train", "fit", "val", "test")}
+    assert agents(zara["fit"]) == agents(zara["val"]) == [2] and agents(zara["test"]) == [3, 4]
+    # train/val keep hotel only; test is zara read whole: crowds_zara01's two parts joined
+    # (23 + 21 distinct frames, 25 windows, some across the join, not 4 + 2) and crowds_zara02 (5)
+    assert [len(zara[s]) for s in ("train", "fit", "val", "test")] == [3, 3, 2, 25 + 5]
+    hotel = load("test", hold_out="hotel")
+    assert agents(hotel) == [2] and len(hotel) == 22 + 21 - 19
+    assert len(load("fit", hold_out="hotel")) == 4 + 5 and len(load("val", hold_out="hotel")) == 2
+    assert len(load("test")) == 1  # without hold_out, test/ as before
+    with pytest.raises(DataError, match="ethucy:eth does not train on that location .*hotel, zara"):
+        load("fit", hold_out="univ")
+    with pytest.raises(DataError, match="unknown ETH/UCY location hold_out='zara1'"):
+        load("fit", hold_out="zara1")
+    with pytest.raises(DataError, match="unknown option"):
+        load_dataset("sdd", "fit", hold_out="zara")
+
+
 README = {  # folder: (train, val, test >= 2, test >= 1) pedestrian-windows
     "eth": (29809, 5349, 181, 364),
     "hotel": (29152, 5136, 1053, 1197),
@@ -137,3 +165,16 @@ def test_real_eth_constant_velocity(real_data):
     k = torch.arange(1, 13, dtype=torch.float64)[None, :, None]
     err = (p[:, -1:] + k * (p[:, -1:] - p[:, -2:-1]) - f).norm(dim=-1)
     assert round(err.mean().item(), 3) == 0.995 and round(err[:, -1].mean().item(), 3) == 2.234
+
+
+def test_real_locations_each_held_out_once(real_data):
+    if not (real_data / "ethucy" / "eth").is_dir():
+        pytest.skip("ETH/UCY absent")
+    locations = ("hotel", "univ", "zara")  # eth's training locations
+    train = {loc: load_dataset("ethucy:eth", "train", hold_out=loc).num_agents for loc in locations}
+    val = {loc: load_dataset("ethucy:eth", "val", hold_out=loc).num_agents for loc in locations}
+    # each recording is left out of exactly one of the three folds
+    assert sum(train.values()) == 2 * README["eth"][0] and sum(val.values()) == 2 * README["eth"][1]
+    for loc in locations:  # a whole recording has at least the windows of its two parts
+        held = load_dataset("ethucy:eth", "test", hold_out=loc).num_agents
+        assert held >= README["eth"][0] - train[loc] + README["eth"][1] - val[loc]

@@ -22,6 +22,15 @@ from .paths import DataError
 VERSION = 2  # 2: each scene's recording (``video``: index of its file) for carving validation by video
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 FOLDERS = ("train", "val", "test")
+# The places the recordings were filmed at: zara1 and zara2 are two recordings of one street, and
+# uni_examples was filmed where univ's students001/003 were. Holding out a location (``hold_out``)
+# is the benchmark's leave-one-scene-out inside a folder's training data.
+LOCATIONS = {
+    "eth": ("biwi_eth",),
+    "hotel": ("biwi_hotel",),
+    "univ": ("students001", "students003", "uni_examples"),
+    "zara": ("crowds_zara01", "crowds_zara02", "crowds_zara03"),
+}
 
 
 @dataclass
@@ -92,12 +101,47 @@ def ethucy_files(data_dir: Path, scene: str, folder: str) -> list[Path]:
     return files
 
 
-def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, min_agents: int = 2,
+def recording(path: Path) -> str:
+    """The recording a file holds: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
+    stem = Path(path).stem
+    for part in ("_train", "_val"):
+        if stem.endswith(part):
+            return stem[: -len(part)]
+    return stem
+
+
+def ethucy_recordings(data_dir: Path, scene: str, folder: str, hold_out: str = "") -> list[tuple[Path, ...]]:
+    """The recordings to window for one folder and split, each as the files that hold it.
+
+    Without ``hold_out``: every file of ``<scene>/<folder>/`` on its own. With a location
+    (``LOCATIONS``) that the folder trains on: "train" and "val" lose its recordings, and "test" is
+    them, each whole (its ``_train`` and ``_val`` files joined, as a test file is a whole recording):
+    a held-out scene for cross-validation that never reads the folder's own test/.
+    """
+    if not hold_out:
+        return [(f,) for f in ethucy_files(data_dir, scene, folder)]
+    if hold_out not in LOCATIONS:
+        raise DataError(f"unknown ETH/UCY location hold_out={hold_out!r}; known: {', '.join(LOCATIONS)}")
+    train = ethucy_files(data_dir, scene, "train")
+    trained_on = sorted({loc for f in train for loc, recs in LOCATIONS.items() if recording(f) in recs})
+    if hold_out not in trained_on:
+        raise DataError(f"hold_out={hold_out!r}: ethucy:{scene} does not train on that location "
+                        f"(its training locations: {', '.join(trained_on)})")
+    held = set(LOCATIONS[hold_out])
+    if folder != "test":
+        return [(f,) for f in ethucy_files(data_dir, scene, folder) if recording(f) not in held]
+    val = {recording(f): f for f in sorted((data_dir / "ethucy" / scene / "val").glob("*.txt"))}
+    return [(f, val[recording(f)]) if recording(f) in val else (f,) for f in train if recording(f) in held]
+
+
+def window_ethucy(files: list[Path | tuple[Path, ...]], past_len: int = 8, future_len: int = 12, min_agents: int = 2,
                   frame_stride: int = 1):
     """Social-GAN windows of all ``files`` (runs never cross files): flat arrays and counts.
 
     ``video`` gives each scene the index of its file in ``files``: every file is one recording
     (biwi_hotel, crowds_zara01, students001, ...), so validation can hold out whole recordings.
+    An entry of ``files`` may be a tuple of files of one recording (its train and val parts),
+    read as one.
     ``frame_stride`` S > 1 keeps every S-th distinct frame (each of the S phases in turn), so a
     step spans S annotation steps: real tracks whose people move S times as far per step, the
     same recordings seen at a coarser rate (a validation for speeds the training never saw).
@@ -106,8 +150,10 @@ def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, mi
         raise DataError(f"frame_stride must be an integer >= 1, got {frame_stride!r}")
     length = past_len + future_len
     parts, counts, video = [], [], []
-    for k, path in enumerate(files):
-        df = read_ethucy_file(path)
+    for k, entry in enumerate(files):
+        parts_of_recording = entry if isinstance(entry, tuple) else (entry,)
+        where = " + ".join(str(p) for p in parts_of_recording)
+        df = pd.concat([read_ethucy_file(p) for p in parts_of_recording], ignore_index=True)
         frame = df["frame"].to_numpy()
         ped = df["ped"].to_numpy()
         xy = df[["x", "y"]].to_numpy()
@@ -115,7 +161,7 @@ def window_ethucy(files: list[Path], past_len: int = 8, future_len: int = 12, mi
         order = np.lexsort((rank, ped))
         rank, ped, xy = rank[order], ped[order], xy[order]
         if np.any((ped[1:] == ped[:-1]) & (rank[1:] == rank[:-1])):
-            raise DataError(f"{path}: a pedestrian has two rows in one frame")
+            raise DataError(f"{where}: a pedestrian has two rows in one frame")
         for phase in range(frame_stride):  # rows stay sorted by (ped, rank) within a phase
             keep = rank % frame_stride == phase
             p, r, q = ped[keep], rank[keep] // frame_stride, xy[keep]

@@ -38,7 +38,7 @@ _INFO = {
 # Options each reader accepts, with defaults. For csv only the first four change the windows.
 _OPTIONS: dict[str, dict[str, Any]] = {
     "sdd": {},
-    "ethucy": {"min_agents": 2, "frame_stride": 1},
+    "ethucy": {"min_agents": 2, "frame_stride": 1, "hold_out": ""},
     "nfl": {"nfl_2017_only": False},
     "nba": {},
     "nba-cle": {},
@@ -115,9 +115,10 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
             raise DataError(f"data file {path} not found (SDD TrajNet CSV, see the sdd README)")
         return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(path))
     if kind == "ethucy":
-        files = ethucy.ethucy_files(root, arg, source)
-        build = lambda: ethucy.window_ethucy(files, min_agents=int(opts["min_agents"]),  # noqa: E731
+        recordings = ethucy.ethucy_recordings(root, arg, source, str(opts["hold_out"]))
+        build = lambda: ethucy.window_ethucy(recordings, min_agents=int(opts["min_agents"]),  # noqa: E731
                                              frame_stride=opts["frame_stride"])
+        files = [f for parts in recordings for f in parts]
         return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
     path = _sports_file(kind, root, source)
     if kind == "nfl":

@@ -35,7 +35,8 @@ def load_split(
     source: str = "checkpoint",
 ) -> tuple[str, SceneSet]:
     """``(spec, scenes)``: a split of ``dataset`` (default: the checkpoint's own dataset), cut
-    with the checkpoint's validation fraction, seed and ``val_by`` when it records them. A dataset of
+    with the checkpoint's validation fraction, seed, ``val_by`` and (on its own dataset) ``hold_out``
+    when it records them, so a cross-validation model's "test" is its held-out location. A dataset of
     another family or unit than the checkpoint's is refused unless ``allow_other_dataset``
     (see :func:`lrvq.checkpoints.check_dataset`)."""
     data = meta["config"]["data"]
@@ -44,7 +45,8 @@ def load_split(
     scenes = lrvq_data.load_dataset(dataset, split, data_dir=data_dir,
                           val_fraction=data.get("val_fraction", val_fraction),
                           split_seed=data.get("split_seed", split_seed),
-                          val_by=data.get("val_by", "scene"))
+                          val_by=data.get("val_by", "scene"),
+                          **({"hold_out": data["hold_out"]} if data.get("hold_out") and dataset == data["dataset"] else {}))
     return dataset, limit_scenes(scenes, limit)
 
 
