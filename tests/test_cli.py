@@ -154,6 +154,25 @@ def test_data_info_prints_describe(fake_data, capsys):
     assert captured.out == "" and captured.err.startswith("lrvq: error: data file")
 
 
+def test_hold_out_reaches_the_reader_from_data_info_and_evaluate(tmp_path, capsys):
+    from tests.data.test_ethucy import write_tracks
+
+    root = tmp_path / "ethucy" / "eth"
+    write_tracks(root / "train" / "biwi_hotel_train.txt", {1: (0, 22), 2: (0, 22)})  # 3 windows
+    write_tracks(root / "train" / "crowds_zara01_train.txt", {p: (0, 23) for p in (1, 2, 3)})  # 4
+    write_tracks(root / "test" / "biwi_eth.txt", {1: (0, 20), 2: (0, 20)})  # 1
+    data = ["--data-dir", str(tmp_path)]
+    assert cli.main(["data", "info", "ethucy:eth", "--split", "test", "--hold-out", "zara", *data]) == 0
+    assert "scenes: 4\n" in capsys.readouterr().out
+    out = tmp_path / "cv.json"
+    assert cli.main(["evaluate", "--method", "cv", "--dataset", "ethucy:eth", "--hold-out", "zara", "--k", "1",
+                     "--no-progress", "--out", str(out), *data]) == 0
+    r = json.loads(out.read_text())
+    assert r["num_scenes"] == 4 and r["extra"]["hold_out"] == "zara"
+    assert cli.main(["data", "info", "ethucy:eth", "--hold-out", "univ", *data]) == 2  # not a training location
+    assert "does not train on that location" in capsys.readouterr().err
+
+
 def test_the_command_line_is_the_only_argparse_user():
     """argparse lives in cli.py alone and no library module imports the command line back."""
     src = Path(cli.__file__).resolve().parent

@@ -17,6 +17,8 @@ import os
 import sys
 from typing import Callable, Sequence
 
+from lrvq.config import HOLD_OUT_LOCATIONS
+
 Builder = Callable[[argparse.ArgumentParser], None]
 
 # name -> (one-line help, builder), in registration order (the order ``--help`` lists them).
@@ -76,7 +78,7 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
     parser.add_argument("--val-by", default="scene", choices=("scene", "video"),
                         help="carve val by whole scenes or whole videos (sdd, ethucy) or games (nba-cle, nfl) (default: scene; "
                              "a checkpoint's own setting wins)")
-    parser.add_argument("--hold-out", default="", choices=("", "eth", "hotel", "univ", "zara"),
+    parser.add_argument("--hold-out", default="", choices=("", *HOLD_OUT_LOCATIONS),
                         help="ETH/UCY: leave this training location out of train and val and use its whole "
                              "recordings as the test split (cross-validation; a checkpoint's own setting wins)")
     parser.add_argument("--allow-other-dataset", action="store_true",
@@ -337,6 +339,8 @@ def _build_data(p: argparse.ArgumentParser) -> None:
     info.add_argument("--val-fraction", type=float, default=0.1)
     info.add_argument("--split-seed", type=int, default=0)
     info.add_argument("--val-by", default="scene", choices=("scene", "video"))
+    info.add_argument("--hold-out", default="", choices=("", *HOLD_OUT_LOCATIONS),
+                      help="ETH/UCY: leave this training location out of train and val; test is then its recordings")
     info.set_defaults(func=_run_data_info)
 
 

@@ -19,6 +19,10 @@ class ConfigError(ValueError):
     """A config value, file or override that cannot be used (the message names the key)."""
 
 
+# ETH/UCY filming locations a run can hold out (data.hold_out; lrvq.data.ethucy.LOCATIONS lists their recordings)
+HOLD_OUT_LOCATIONS = ("eth", "hotel", "univ", "zara")
+
+
 @dataclass
 class DataConfig:
     dataset: str = "sdd"  # reader spec: sdd, nba, nba-cle, nfl, ethucy:<scene>, csv:<path>
@@ -317,7 +321,7 @@ _SELECTS = (_valid_selects, "one of " + ", ".join(_SELECT_NAMES) + ", or a comma
 RANGES: dict[str, tuple] = {
     "data.val_fraction": _FRACTION,
     "data.split_seed": _SEED, "data.val_by": _one_of("scene", "video"),
-    "data.hold_out": _one_of("", "eth", "hotel", "univ", "zara"),
+    "data.hold_out": _one_of("", *HOLD_OUT_LOCATIONS),
     "data.dataset": (lambda v: bool(v.strip()), "a dataset spec"),
     "model.d_model": _at_least(1), "model.heads": _at_least(1), "model.mlp_dim": _at_least(1),
     "model.dropout": _FRACTION, "model.layers": _at_least(1),

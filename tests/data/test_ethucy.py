@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from lrvq.data import DataError, dataset_info, load_dataset
-from lrvq.data.ethucy import cut_windows, window_ethucy
+from lrvq.config import HOLD_OUT_LOCATIONS
+from lrvq.data.ethucy import LOCATIONS, cut_windows, window_ethucy
 
 
 def write_tracks(path, tracks):
@@ -135,6 +136,7 @@ def test_hold_out_a_location_is_leave_one_scene_out_inside_training(tmp_path):
         load("fit", hold_out="zara1")
     with pytest.raises(DataError, match="unknown option"):
         load_dataset("sdd", "fit", hold_out="zara")
+    assert tuple(LOCATIONS) == HOLD_OUT_LOCATIONS  # what the config and the CLI accept
 
 
 README = {  # folder: (train, val, test >= 2, test >= 1) pedestrian-windows
