@@ -231,7 +231,9 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
     ``spec``: ``sdd``, ``nfl``, ``nba``, ``nba-cle``, ``ethucy:<scene>`` or ``csv:<path>``;
     ``split``: ``train``, ``val``, ``fit`` (train minus val, cut by ``val_fraction`` and
     ``split_seed``, by whole scenes or, ``val_by="video"``, whole videos or games) or ``test``;
-    ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``.
+    ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``. ``reader_options`` per
+    reader, e.g. ETH/UCY ``hold_out="zara"``: that training location leaves train and val and
+    its whole recordings are ``test`` (cross-validation inside the training data).
     """
     return lrvq_data.load_dataset(spec, split, data_dir=data_dir, val_fraction=val_fraction,
                                   split_seed=split_seed, val_by=val_by, **reader_options)
