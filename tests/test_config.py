@@ -20,6 +20,7 @@ from lrvq.config import RANGES, Config, ConfigError
     ("model.dropout=1.5", r"model\.dropout must be in \[0, 1\)"),
     ("model.heads=3", r"model\.d_model \(64\) must be a multiple of model\.heads \(3\)"),
     ("model.scale=0", r"model\.scale must be > 0"),
+    ("model.speed_frame=-0.1", r"model\.speed_frame must be >= 0"),
     ("prior.k=500", r"prior\.k \(500\) must be <= prior\.samples"),
     ("prior.select=best", r"prior\.select must be one of kmeans, kmeans-scene, medoid-scene, uniform, none"),
     ("prior.select=none,kmeans", r"prior\.select must be one of .* without none"),

@@ -53,6 +53,7 @@ class ModelConfig:
     scale: float | None = None  # coordinate scale; None: the dataset's default
     lambda_ramp: float = 0.5  # fraction of training over which lambda_xi ramps 0 -> 1 (cosine)
     lambda_hold: float = 0.0  # fraction of training with lambda_xi = 0 before the ramp starts
+    speed_frame: float = 0.0  # > 0: a speed-normalised frame, offsets divided by scale * max(v, f) / f (v: scene mean step length)
     decoder_context: bool = True  # decoder cross-attends to the past (the paper's G(z_q, Z_q) does not)
     recon_loss: str = "mse"  # mse (squared error per coordinate) | l2 (mean Euclidean error, the authors')
     vq_warmup: float = 0.0  # fraction of training over which the VQ-loss weight ramps 0 -> 1 (linear)
@@ -327,7 +328,7 @@ RANGES: dict[str, tuple] = {
     "model.dropout": _FRACTION, "model.layers": _at_least(1),
     "model.codebook": _one_of("static", "full_rank", "low_rank"),
     "model.codebook_size": _at_least(2), "model.code_dim": _at_least(1), "model.rank": _at_least(1),
-    "model.beta": _at_least(0), "model.scale": _POSITIVE,
+    "model.beta": _at_least(0), "model.scale": _POSITIVE, "model.speed_frame": _at_least(0),
     "model.lambda_ramp": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "model.lambda_hold": (lambda v: 0 <= v <= 1, "in [0, 1]"), "model.vq_warmup": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "model.recon_loss": _one_of("mse", "l2"), "model.codebook_init": _one_of("random", "kmeans"),

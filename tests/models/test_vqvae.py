@@ -167,3 +167,60 @@ def test_context_sees_where_neighbours_are_but_not_absolute_position():
     h_moved = model.encode_context(moved, mask)
     assert not torch.allclose(h[0, 0], h_moved[0, 0], atol=1e-4)  # agent 0 notices its neighbour
     assert torch.allclose(h[1:], h_moved[1:], atol=1e-5)  # other scenes do not
+
+
+def _stretched(x, centre, c):
+    return centre + c * (x - centre)
+
+
+def test_speed_frame_makes_fast_scenes_speed_equivariant():
+    """With model.speed_frame = f, a scene faster than f and its copy stretched c times (every
+    offset and speed c times larger) are seen identically: the reconstruction is stretched by c."""
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(speed_frame=0.5), TP, T, scale=10.0).eval()
+    past, future, mask = _data()  # steps of ~5 units per step: every scene is faster than f
+    centre = past[:, :1, -1:]  # any point of each scene: the frame is translation invariant
+    with torch.no_grad():
+        out = model((past, future, mask), 1.0)
+        c = 2.5
+        big = model((_stretched(past, centre, c), _stretched(future, centre, c), mask), 1.0)
+    assert torch.equal(big["codes"], out["codes"])
+    assert torch.allclose(big["recon"][mask], _stretched(out["recon"], centre, c)[mask], atol=1e-3)
+    # so does decoding sampled codes (the sampler's path, S samples per scene)
+    codes = torch.randint(0, 8, (3, 4, 3, T))
+    with torch.no_grad():
+        enc = model.encode_codes(past, future, mask)
+        y = model.decode_codes(codes, enc["e_c"], enc["h_ctx"], past, mask)
+        enc_big = model.encode_codes(_stretched(past, centre, c), _stretched(future, centre, c), mask)
+        y_big = model.decode_codes(codes, enc_big["e_c"], enc_big["h_ctx"], _stretched(past, centre, c), mask)
+    m = mask[:, None].expand(3, 4, 3)
+    assert torch.allclose(y_big[m], _stretched(y, centre[:, None], c)[m], atol=1e-3)
+
+
+def test_speed_frame_leaves_slow_scenes_and_the_default_alone():
+    torch.manual_seed(0)
+    plain = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+    framed = VQVAE(_cfg(speed_frame=1e3), TP, T, scale=10.0).eval()  # every scene slower than f
+    framed.load_state_dict(plain.state_dict())
+    past, future, mask = _data()
+    with torch.no_grad():
+        a, b = plain((past, future, mask), 1.0), framed((past, future, mask), 1.0)
+    assert torch.equal(a["codes"], b["codes"]) and torch.allclose(a["recon"], b["recon"], atol=1e-5)
+    # a fast scene is not equivariant without the frame (so the test above can fail)
+    with torch.no_grad():
+        c, centre = 2.5, past[:, :1, -1:]
+        big = plain((_stretched(past, centre, c), _stretched(future, centre, c), mask), 1.0)
+    assert not torch.allclose(big["recon"][mask], _stretched(a["recon"], centre, c)[mask], atol=1e-2)
+
+
+def test_speed_frame_is_per_scene():
+    """Stretching one scene changes nothing in the others (the speed is each scene's own)."""
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(speed_frame=0.5), TP, T, scale=10.0).eval()
+    past, future, mask = _data()
+    past2, future2 = past.clone(), future.clone()
+    centre = past[2:, :1, -1:]
+    past2[2:], future2[2:] = _stretched(past[2:], centre, 3.0), _stretched(future[2:], centre, 3.0)
+    with torch.no_grad():
+        a, b = model((past, future, mask), 1.0), model((past2, future2, mask), 1.0)
+    assert torch.allclose(a["recon"][:2][mask[:2]], b["recon"][:2][mask[:2]], atol=1e-5)

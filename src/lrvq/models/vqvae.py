@@ -1,7 +1,9 @@
 """Stage 1 of LRVQ: a VQ-VAE over future trajectories, conditioned on the scene's past.
 
 Normalisation: every agent is shifted so that its last observed position is the origin and
-divided by ``scale``. Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
+divided by ``scale``; with ``speed_frame = f > 0``, by ``scale * max(v, f) / f`` instead, ``v`` the
+scene's mean observed step length (a speed-normalised frame: a scene faster than ``f`` is seen
+moving at ``f``, so speeds beyond the training data's map into its range; slower scenes unchanged). Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
 per network, see :mod:`lrvq.models.blocks`):
 
 * context encoder ``E_ctx``: Linear embedding of (relative position, velocity) of the past,
@@ -71,13 +73,20 @@ def _unpack_inputs(batch_or_tensors: Any) -> tuple[Tensor, Tensor, Tensor]:
     return past, future, agent_mask
 
 
+def _scene_mean(values: Tensor, layout: AgentLayout) -> Tensor:
+    """Packed per-agent values (N, ...) -> the mean over each agent's scene, per agent (N, ...)."""
+    sums = values.new_zeros((layout.B,) + values.shape[1:]).index_add_(0, layout.scene, values)
+    counts = torch.bincount(layout.scene, minlength=layout.B).clamp_min(1)
+    return (sums / counts.view((-1,) + (1,) * (values.dim() - 1))).index_select(0, layout.scene)
+
+
 class VQVAE(nn.Module):
     """The LRVQ VQ-VAE. ``VQVAE(cfg, past_len, future_len, scale)``.
 
     ``scale``: coordinate scale; ``cfg.scale`` wins when set, else this argument (the
     DatasetInfo's scale), else 1. Extra optional config fields read with defaults:
     ``decoder_context`` (True), ``pos_encoding`` ("learned"), ``codebook_layers`` (1),
-    ``codebook_social`` (True).
+    ``codebook_social`` (True), ``speed_frame`` (0: off).
     """
 
     def __init__(self, cfg, past_len: int, future_len: int, scale: float | None = None):
@@ -87,6 +96,7 @@ class VQVAE(nn.Module):
         s = cfg.scale if getattr(cfg, "scale", None) is not None else scale
         self.scale = float(s) if s is not None else 1.0
         self.beta = float(cfg.beta)
+        self.speed_frame = float(getattr(cfg, "speed_frame", 0.0) or 0.0)
         self.decoder_context = bool(getattr(cfg, "decoder_context", True))
         d, h, m, p, L = cfg.d_model, cfg.heads, cfg.mlp_dim, cfg.dropout, cfg.layers
         pos = getattr(cfg, "pos_encoding", "learned")
@@ -128,30 +138,33 @@ class VQVAE(nn.Module):
         return self.cfg.codebook_size
 
     # ---------------------------------------------------------------- packed internals
-    def _normalise_past(self, past_p: Tensor) -> tuple[Tensor, Tensor]:
-        """packed past (N, Tp, 2) -> (relative normalised past, last observed position (N,1,2))."""
-        last = past_p[:, -1:, :]
-        return (past_p - last) / self.scale, last
+    def _scale_packed(self, past_p: Tensor, layout: AgentLayout) -> Tensor | float:
+        """The unit each packed agent's offsets are divided by: ``scale``, or (speed frame) an
+        (N, 1, 1) tensor ``scale * max(v, f) / f`` with ``v`` its scene's mean observed step length
+        (as ``lrvq.data.stats.scene_step_length``), the same for every agent of a scene."""
+        if not self.speed_frame:
+            return self.scale
+        step = torch.nan_to_num((past_p[:, 1:] - past_p[:, :-1]).norm(dim=-1).mean(-1))  # (N,)
+        v = _scene_mean(step, layout)
+        return (self.scale * v.clamp_min(self.speed_frame) / self.speed_frame)[:, None, None]
 
-    def _context_packed(self, past_p: Tensor, layout: AgentLayout) -> Tensor:
-        rel, last = self._normalise_past(past_p)
+    def _context_packed(self, past_p: Tensor, layout: AgentLayout, scale: Tensor | float) -> Tensor:
+        last = past_p[:, -1:, :]
+        rel = (past_p - last) / scale
         x = self.ctx_pos(self.ctx_embed(trajectory_features(rel)))
         # Each agent's own frame hides where its neighbours are; tell every agent its offset from
         # the scene's centre (mean last position of the scene's real agents) so that the social
         # attention can reason about relative positions. Invariant to translating the scene.
-        last = last[:, 0]
-        sums = last.new_zeros(layout.B, 2).index_add_(0, layout.scene, last)
-        counts = torch.bincount(layout.scene, minlength=layout.B).clamp_min(1).unsqueeze(1)
-        offset = (last - (sums / counts).index_select(0, layout.scene)) / self.scale
-        x = x + self.ctx_where(offset).unsqueeze(1)
+        offset = (last - _scene_mean(last, layout)) / scale  # (N, 1, 2)
+        x = x + self.ctx_where(offset)
         for block in self.ctx_blocks:
             x = block(x, layout)
         return self.ctx_norm(x)
 
     def _posterior_packed(
-        self, future_p: Tensor, past_p: Tensor, h_ctx_p: Tensor, layout: AgentLayout
+        self, future_p: Tensor, past_p: Tensor, h_ctx_p: Tensor, layout: AgentLayout, scale: Tensor | float
     ) -> Tensor:
-        rel = (future_p - past_p[:, -1:, :]) / self.scale
+        rel = (future_p - past_p[:, -1:, :]) / scale
         x = self.enc_pos(self.enc_embed(trajectory_features(rel, torch.zeros_like(rel[:, :1]))))
         for block, cross in zip(self.enc_blocks, self.enc_cross):
             x = block(x, layout)
@@ -186,7 +199,8 @@ class VQVAE(nn.Module):
     def encode_context(self, past: Tensor, agent_mask: Tensor | AgentLayout) -> Tensor:
         """past (B, A, Tp, 2) absolute -> h_ctx (B, A, Tp, d) (zeros at padded agents)."""
         layout = as_layout(agent_mask)
-        return layout.unpack(self._context_packed(layout.pack(past), layout))
+        past_p = layout.pack(past)
+        return layout.unpack(self._context_packed(past_p, layout, self._scale_packed(past_p, layout)))
 
     def codebook(
         self, h_ctx: Tensor, agent_mask: Tensor | AgentLayout, lambda_xi: float | Tensor = 1.0
@@ -199,8 +213,9 @@ class VQVAE(nn.Module):
     ) -> Tensor:
         """future (B, A, T, 2) absolute -> pre-quantisation latents z (B, A, T, D_r)."""
         layout = as_layout(agent_mask)
+        past_p = layout.pack(past)
         z = self._posterior_packed(
-            layout.pack(future), layout.pack(past), layout.pack(h_ctx), layout
+            layout.pack(future), past_p, layout.pack(h_ctx), layout, self._scale_packed(past_p, layout)
         )
         return layout.unpack(z)
 
@@ -229,7 +244,9 @@ class VQVAE(nn.Module):
             raise ValueError(f"codes {tuple(codes.shape)} do not match (B={B}, A={A})")
         e_p = layout.pack(e_c)  # (N, C, D)
         h_p = layout.pack(h_ctx)
-        last = layout.pack(past)[:, -1:, :]  # (N, 1, 2)
+        past_p = layout.pack(past)
+        last = past_p[:, -1:, :]  # (N, 1, 2)
+        scale = self._scale_packed(past_p, layout)  # a float, or (N, 1, 1)
         folded = None
         if S == 1:
             rep, src = layout, None
@@ -248,7 +265,9 @@ class VQVAE(nn.Module):
         owner = torch.arange(layout.N, device=codes.device) if src is None else src
         rows = codes_p + (owner * C).unsqueeze(1)  # row of each code in the flat (N*C, D) table
         z_q = e_p.reshape(-1, D).index_select(0, rows.reshape(-1)).view(*codes_p.shape, D)
-        y = self._decode_packed(z_q, h_p, rep, memory_index=src, folded=folded) * self.scale
+        if src is not None and not isinstance(scale, float):
+            scale = scale.index_select(0, src)
+        y = self._decode_packed(z_q, h_p, rep, memory_index=src, folded=folded) * scale
         y = y + (last if src is None else last.index_select(0, src))
         out = rep.unpack(y)  # (B*S, A, T, 2), zeros at padding
         # padded agents: their last observed position
@@ -270,9 +289,10 @@ class VQVAE(nn.Module):
         """
         layout = as_layout(agent_mask)
         past_p, fut_p = layout.pack(past), layout.pack(future)
-        h = self._context_packed(past_p, layout)
+        scale = self._scale_packed(past_p, layout)
+        h = self._context_packed(past_p, layout, scale)
         e = self.codebook_module.forward_packed(h, layout, lambda_xi)
-        z = self._posterior_packed(fut_p, past_p, h, layout)
+        z = self._posterior_packed(fut_p, past_p, h, layout, scale)
         _, codes, _, _ = quantize(z, e)
         return {
             "codes": layout.unpack(codes),
@@ -293,11 +313,12 @@ class VQVAE(nn.Module):
         layout = as_layout(agent_mask)
         past_p, fut_p = layout.pack(past), layout.pack(future)
         last = past_p[:, -1:, :]
-        target = (fut_p - last) / self.scale
+        scale = self._scale_packed(past_p, layout)
+        target = (fut_p - last) / scale
 
-        h = self._context_packed(past_p, layout)
+        h = self._context_packed(past_p, layout, scale)
         e = self.codebook_module.forward_packed(h, layout, lambda_xi)
-        z = self._posterior_packed(fut_p, past_p, h, layout)
+        z = self._posterior_packed(fut_p, past_p, h, layout, scale)
         z_q, codes, emb_loss, commit_loss = quantize(z, e)
         y = self._decode_packed(z_q, h, layout)
 
@@ -308,7 +329,7 @@ class VQVAE(nn.Module):
         else:
             recon_loss = F.mse_loss(y, target)
         loss = recon_loss + vq_weight * (emb_loss + self.beta * commit_loss)
-        recon = layout.unpack(y * self.scale + last)
+        recon = layout.unpack(y * scale + last)
         recon = torch.where(layout.agent_mask[:, :, None, None], recon, past[:, :, -1:, :])
         usage = codebook_usage(codes, None, self.codebook_size)
         return {
