@@ -53,6 +53,7 @@ class ModelConfig:
     scale: float | None = None  # coordinate scale; None: the dataset's default
     lambda_ramp: float = 0.5  # fraction of training over which lambda_xi ramps 0 -> 1 (cosine)
     lambda_hold: float = 0.0  # fraction of training with lambda_xi = 0 before the ramp starts
+    cv_frame: bool = False  # future offsets from the constant-velocity extrapolation (deviation from CV) instead of the last position
     speed_frame: float = 0.0  # > 0: a speed-normalised frame, offsets divided by scale * max(v, f) / f (v: scene mean step length)
     decoder_context: bool = True  # decoder cross-attends to the past (the paper's G(z_q, Z_q) does not)
     recon_loss: str = "mse"  # mse (squared error per coordinate) | l2 (mean Euclidean error, the authors')

@@ -224,3 +224,37 @@ def test_speed_frame_is_per_scene():
     with torch.no_grad():
         a, b = model((past, future, mask), 1.0), model((past2, future2, mask), 1.0)
     assert torch.allclose(a["recon"][:2][mask[:2]], b["recon"][:2][mask[:2]], atol=1e-5)
+
+
+@pytest.mark.parametrize("cv_frame", [False, True])
+def test_cv_frame_measures_futures_from_the_constant_velocity_extrapolation(cv_frame):
+    """A decoder that outputs zero offsets forecasts the reference: the last observed position,
+    or with model.cv_frame the constant-velocity extrapolation (the CV baseline's forecast)."""
+    from lrvq.evaluation.baselines import ConstantVelocity
+
+    torch.manual_seed(0)
+    model = VQVAE(_cfg(cv_frame=cv_frame), TP, T, scale=10.0).eval()
+    torch.nn.init.zeros_(model.dec_head.weight)
+    torch.nn.init.zeros_(model.dec_head.bias)
+    past, future, mask = _data()
+    info = DatasetInfo("toy", 0.4, "px", TP, T, (2.0,), scale=10.0)
+    cv = ConstantVelocity().predict(SceneBatch(past, future, mask, info), k=1)[:, :, 0]
+    expected = cv if cv_frame else past[:, :, -1:].expand_as(future)
+    with torch.no_grad():
+        out = model((past, future, mask), 1.0)
+        enc = model.encode_codes(past, future, mask)
+        y = model.decode_codes(enc["codes"][:, None].repeat(1, 3, 1, 1), enc["e_c"], enc["h_ctx"], past, mask)
+    assert torch.allclose(out["recon"][mask], expected[mask], atol=1e-4)
+    assert torch.allclose(y[mask[:, None].expand(3, 3, 3)], expected[:, None].expand(3, 3, 3, T, 2)[mask[:, None].expand(3, 3, 3)], atol=1e-4)
+    # the posterior encoder sees the deviation from the reference: the CV-frame model encodes a future
+    # as the plain model (same weights) encodes that future minus its CV drift
+    if cv_frame:
+        plain = VQVAE(_cfg(), TP, T, scale=10.0).eval()
+        plain.load_state_dict(model.state_dict())
+        with torch.no_grad():
+            h = model.encode_context(past, mask)
+            drift = cv - past[:, :, -1:]
+            assert torch.allclose(model.encode_future(future, past, h, mask)[mask],
+                                  plain.encode_future(future - drift, past, h, mask)[mask], atol=1e-5)
+            assert not torch.allclose(model.encode_future(future, past, h, mask)[mask],
+                                      plain.encode_future(future, past, h, mask)[mask], atol=1e-3)

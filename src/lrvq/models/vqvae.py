@@ -3,7 +3,10 @@
 Normalisation: every agent is shifted so that its last observed position is the origin and
 divided by ``scale``; with ``speed_frame = f > 0``, by ``scale * max(v, f) / f`` instead, ``v`` the
 scene's mean observed step length (a speed-normalised frame: a scene faster than ``f`` is seen
-moving at ``f``, so speeds beyond the training data's map into its range; slower scenes unchanged). Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
+moving at ``f``, so speeds beyond the training data's map into its range; slower scenes unchanged).
+With ``cv_frame``, future offsets are taken from each agent's constant-velocity extrapolation
+``last + t * v`` (``v`` its last observed step, as the CV baseline) instead of from ``last``: the
+posterior encoder sees, and the decoder outputs, the deviation from constant velocity. Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
 per network, see :mod:`lrvq.models.blocks`):
 
 * context encoder ``E_ctx``: Linear embedding of (relative position, velocity) of the past,
@@ -18,8 +21,8 @@ per network, see :mod:`lrvq.models.blocks`):
 * decoder ``G``: Linear D_r -> d, learned temporal encoding, per layer a social-temporal block
   and (``decoder_context``, default on) a cross-attention block to the agent's ``h_ctx`` (the
   decoder then knows the past, which helps reconstruction), LayerNorm, Linear head to 2-D
-  offsets from the last observed position in normalised units; outputs are scaled back and
-  shifted to absolute coordinates.
+  offsets from the last observed position (or its CV extrapolation) in normalised units;
+  outputs are scaled back and shifted to absolute coordinates.
 
 Loss: ``recon_loss + w * (emb_loss + beta * commit_loss)``, recon_loss the MSE in normalised
 units over real agents (``recon_loss: l2``: the mean Euclidean error, the authors' choice), ``w``
@@ -86,7 +89,7 @@ class VQVAE(nn.Module):
     ``scale``: coordinate scale; ``cfg.scale`` wins when set, else this argument (the
     DatasetInfo's scale), else 1. Extra optional config fields read with defaults:
     ``decoder_context`` (True), ``pos_encoding`` ("learned"), ``codebook_layers`` (1),
-    ``codebook_social`` (True), ``speed_frame`` (0: off).
+    ``codebook_social`` (True), ``speed_frame`` (0: off), ``cv_frame`` (False).
     """
 
     def __init__(self, cfg, past_len: int, future_len: int, scale: float | None = None):
@@ -97,6 +100,7 @@ class VQVAE(nn.Module):
         self.scale = float(s) if s is not None else 1.0
         self.beta = float(cfg.beta)
         self.speed_frame = float(getattr(cfg, "speed_frame", 0.0) or 0.0)
+        self.cv_frame = bool(getattr(cfg, "cv_frame", False))
         self.decoder_context = bool(getattr(cfg, "decoder_context", True))
         d, h, m, p, L = cfg.d_model, cfg.heads, cfg.mlp_dim, cfg.dropout, cfg.layers
         pos = getattr(cfg, "pos_encoding", "learned")
@@ -148,6 +152,16 @@ class VQVAE(nn.Module):
         v = _scene_mean(step, layout)
         return (self.scale * v.clamp_min(self.speed_frame) / self.speed_frame)[:, None, None]
 
+    def _reference_packed(self, past_p: Tensor) -> Tensor:
+        """What future offsets are measured from: the last observed position (N, 1, 2), or with
+        ``cv_frame`` the constant-velocity extrapolation (N, T, 2) from it."""
+        last = past_p[:, -1:, :]
+        if not self.cv_frame:
+            return last
+        v = torch.nan_to_num(past_p[:, -1:, :] - past_p[:, -2:-1, :])
+        t = torch.arange(1, self.future_len + 1, device=past_p.device, dtype=past_p.dtype)
+        return last + t[None, :, None] * v
+
     def _context_packed(self, past_p: Tensor, layout: AgentLayout, scale: Tensor | float) -> Tensor:
         last = past_p[:, -1:, :]
         rel = (past_p - last) / scale
@@ -164,7 +178,7 @@ class VQVAE(nn.Module):
     def _posterior_packed(
         self, future_p: Tensor, past_p: Tensor, h_ctx_p: Tensor, layout: AgentLayout, scale: Tensor | float
     ) -> Tensor:
-        rel = (future_p - past_p[:, -1:, :]) / scale
+        rel = (future_p - self._reference_packed(past_p)) / scale
         x = self.enc_pos(self.enc_embed(trajectory_features(rel, torch.zeros_like(rel[:, :1]))))
         for block, cross in zip(self.enc_blocks, self.enc_cross):
             x = block(x, layout)
@@ -179,7 +193,7 @@ class VQVAE(nn.Module):
         memory_index: Tensor | None = None,
         folded: list[tuple[Tensor, Tensor, Tensor]] | None = None,
     ) -> Tensor:
-        """(n, T, D_r) quantised latents -> (n, T, 2) normalised offsets from the last position.
+        """(n, T, D_r) quantised latents -> (n, T, 2) normalised offsets from the reference.
 
         ``folded``: per cross block, the context folded once per agent (``CrossAttentionBlock.fold``)
         for rows grouped agent-major (the sampler's layout); else row i attends to
@@ -245,7 +259,7 @@ class VQVAE(nn.Module):
         e_p = layout.pack(e_c)  # (N, C, D)
         h_p = layout.pack(h_ctx)
         past_p = layout.pack(past)
-        last = past_p[:, -1:, :]  # (N, 1, 2)
+        ref = self._reference_packed(past_p)  # (N, 1 or T, 2)
         scale = self._scale_packed(past_p, layout)  # a float, or (N, 1, 1)
         folded = None
         if S == 1:
@@ -268,7 +282,7 @@ class VQVAE(nn.Module):
         if src is not None and not isinstance(scale, float):
             scale = scale.index_select(0, src)
         y = self._decode_packed(z_q, h_p, rep, memory_index=src, folded=folded) * scale
-        y = y + (last if src is None else last.index_select(0, src))
+        y = y + (ref if src is None else ref.index_select(0, src))
         out = rep.unpack(y)  # (B*S, A, T, 2), zeros at padding
         # padded agents: their last observed position
         pad_last = past[:, :, -1:, :].unsqueeze(1).expand(B, S, A, 1, 2).reshape(B * S, A, 1, 2)
@@ -312,9 +326,9 @@ class VQVAE(nn.Module):
         past, future, agent_mask = _unpack_inputs(batch_or_tensors)
         layout = as_layout(agent_mask)
         past_p, fut_p = layout.pack(past), layout.pack(future)
-        last = past_p[:, -1:, :]
+        ref = self._reference_packed(past_p)
         scale = self._scale_packed(past_p, layout)
-        target = (fut_p - last) / scale
+        target = (fut_p - ref) / scale
 
         h = self._context_packed(past_p, layout, scale)
         e = self.codebook_module.forward_packed(h, layout, lambda_xi)
@@ -329,7 +343,7 @@ class VQVAE(nn.Module):
         else:
             recon_loss = F.mse_loss(y, target)
         loss = recon_loss + vq_weight * (emb_loss + self.beta * commit_loss)
-        recon = layout.unpack(y * scale + last)
+        recon = layout.unpack(y * scale + ref)
         recon = torch.where(layout.agent_mask[:, :, None, None], recon, past[:, :, -1:, :])
         usage = codebook_usage(codes, None, self.codebook_size)
         return {
