@@ -53,15 +53,10 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                 "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180` (38.1 CPU-min), then `lrvq train prior --vqvae "
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --init runs/nba-cle-c150-aux1-p180/prior/best.safetensors "
                 "--config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180 --out runs/nba-cle-p180-init/prior"),
-    # the 80-epoch stage 1 of runs/ethucy-eth-cpu80 trained 40 epochs more from its weights (docs/logs/ethucy-eth-c40,
-    # the log's budget), then a fresh 20-epoch stage 2 on it (docs/RECIPE_STUDY.md, rule 33)
-    "ethucy-eth": ({"vqvae": "docs/logs/ethucy-eth-c40", "prior": "docs/logs/ethucy-eth-c40"},
-                   "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=80 train.ema_warmup=true "
-                   "prior.ema_warmup=true` (stage 1: 80 epochs, 38.0 CPU-min), then `lrvq train vqvae --init <that model: the ethucy-eth file of commit 52d7235> "
-                   "--config configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.epochs=40 train.lr=1e-3 train.ema_warmup=true "
-                   "prior.ema_warmup=true train.out_dir=runs/ethucy-eth-c40` (the stage 1 below) and `lrvq train prior --vqvae "
-                   "runs/ethucy-eth-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:eth "
-                   "train.ema_warmup=true prior.ema_warmup=true --out runs/ethucy-eth-c40/prior"),
+    # rule 40 (docs/RECIPE_STUDY.md): the constant-velocity residual frame, chosen by leave-one-location-out folds
+    "ethucy-eth": ("docs/logs/ethucy-eth-r3",
+                   "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.ema_warmup=true prior.ema_warmup=true "
+                   "model.cv_frame=true"),
     "ethucy-zara1": ("runs/ethucy-zara1-cpu",
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
     # the shipped stage 1 (runs/ethucy-hotel-cpu) trained 40 epochs more from its weights (docs/logs/ethucy-hotel-c40,
@@ -391,8 +386,8 @@ def ethucy_section() -> list[str]:
                   "![ETH/UCY stage 1](img/ethucy_stage1_curves.png)",
                   "![ETH/UCY stage 2](img/ethucy_stage2_curves.png)", ""]
     if Path("docs/img/ethucy_c40_stage1_curves.png").exists():  # the restarts of docs/RECIPE_STUDY.md, rule 33
-        lines += ["The five stage-1 restarts at the peak learning rate (40 epochs from the shipped weights; eth's and "
-                  "hotel's are the shipped stage 1s now, the other three lost on validation: docs/RECIPE_STUDY.md, last section; "
+        lines += ["The five stage-1 restarts at the peak learning rate (40 epochs from the then shipped weights; hotel's is the shipped stage 1 now, eth's was until rule 40 replaced the eth model, "
+                  "the other three lost on validation: docs/RECIPE_STUDY.md, \"The shipped ETH/UCY stage 1s restarted\"; "
                   "`lrvq plot --log \"eth=docs/logs/ethucy-eth-c40/vqvae/log.jsonl\" ... --output "
                   "docs/img/ethucy_c40_stage1_curves.png`, one entry per scene):", "",
                   "![ETH/UCY stage-1 restarts](img/ethucy_c40_stage1_curves.png)", ""]
