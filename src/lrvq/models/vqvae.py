@@ -6,8 +6,10 @@ scene's mean observed step length (a speed-normalised frame: a scene faster than
 moving at ``f``, so speeds beyond the training data's map into its range; slower scenes unchanged).
 With ``cv_frame``, future offsets are taken from each agent's constant-velocity extrapolation
 ``last + t * v`` (``v`` its last observed step, as the CV baseline) instead of from ``last``: the
-posterior encoder sees, and the decoder outputs, the deviation from constant velocity. Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers``
-per network, see :mod:`lrvq.models.blocks`):
+posterior encoder sees, and the decoder outputs, the deviation from constant velocity.
+
+Networks (all pre-norm social-temporal transformer blocks, ``cfg.layers`` per network, see
+:mod:`lrvq.models.blocks`):
 
 * context encoder ``E_ctx``: Linear embedding of (relative position, velocity) of the past,
   plus an embedding of the agent's offset from the scene centre (so the social attention knows
