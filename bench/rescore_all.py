@@ -117,7 +117,7 @@ def main() -> None:
             score_lrvq(key, scenes, todo, args.steps, args.seed, args.limit, work)
         for m, f in base_files.items():
             if args.force or not is_complete(f, agents, args.limit):
-                lrvq.evaluate(m, scenes, k=20, seed=args.seed, dataset=tag, extra={"limit": args.limit},
+                lrvq.evaluate(m, scenes, k=20, seed=args.seed, dataset=spec, extra={"limit": args.limit},
                               progress=True).to_json(f)
         done = "all complete, skipped" if not todo else f"{len(todo)} lrvq files"
         print(f"{key}: {agents} agents in {len(scenes)} scenes, {done}, {time.perf_counter() - t0:.1f} s",
