@@ -57,8 +57,10 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
     "ethucy-eth": ("docs/logs/ethucy-eth-r3",
                    "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.ema_warmup=true prior.ema_warmup=true "
                    "model.cv_frame=true"),
-    "ethucy-zara1": ("runs/ethucy-zara1-cpu",
-                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true"),
+    # rule 41: the same, chosen by holding zara's other recordings out of zara1's training data
+    "ethucy-zara1": ("docs/logs/ethucy-zara1-r3",
+                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true "
+                     "model.cv_frame=true"),
     # the shipped stage 1 (runs/ethucy-hotel-cpu) trained 40 epochs more from its weights (docs/logs/ethucy-hotel-c40,
     # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/RECIPE_STUDY.md, rule 33)
     "ethucy-hotel": ({"vqvae": "docs/logs/ethucy-hotel-c40", "prior": "docs/logs/ethucy-hotel-c40"},
@@ -68,11 +70,10 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "train.out_dir=runs/ethucy-hotel-c40` (the stage 1 below) and `lrvq train prior --vqvae "
                      "runs/ethucy-hotel-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
                      "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0 --out runs/ethucy-hotel-c40/prior"),
-    # stage 1 of runs/ethucy-univ-cpu (its log lost with an older machine), stage 2 (60 epochs, trained on that
-    # stage 1 taken out of the shipped file with `lrvq export --stage vqvae`) of docs/logs/ethucy-univ-p60
-    "ethucy-univ": ({"vqvae": "runs/ethucy-univ-cpu", "prior": "docs/logs/ethucy-univ-p60"},
+    # rule 41 (docs/RECIPE_STUDY.md): rule 40's recipe, chosen by holding univ's place out of its own training data
+    "ethucy-univ": ("docs/logs/ethucy-univ-r3",
                     "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true "
-                    "prior.epochs=60"),
+                    "model.cv_frame=true"),
     # stage 1 of docs/logs/ethucy-zara2-cpu80, stage 2 (60 epochs) of docs/logs/ethucy-zara2-cpu80-p60
     "ethucy-zara2": ({"vqvae": "docs/logs/ethucy-zara2-cpu80", "prior": "docs/logs/ethucy-zara2-cpu80-p60"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
