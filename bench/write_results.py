@@ -15,6 +15,14 @@ from pathlib import Path
 
 RES = Path("docs/results")
 ETHUCY = ("eth", "hotel", "univ", "zara1", "zara2")
+
+
+def cv_frame_run(scene: str) -> tuple[str, str]:
+    """Rules 40-41's ETH/UCY recipe (the constant-velocity residual frame, 40 + 20 epochs): log folder, fit config."""
+    return (f"docs/logs/ethucy-{scene}-r3", f"configs/ethucy-cpu.yaml data.dataset=ethucy:{scene} "
+            "train.ema_warmup=true prior.ema_warmup=true model.cv_frame=true")
+
+
 RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages come from two runs; config)
     # stage 1: the 300-epoch one of runs/sdd-video-scale (48.4 CPU-min; log lost with an older machine) restarted
     # three times from its weights (`--init sdd` named the sdd shipped then; 37.6 CPU-min, docs/logs/sdd-c200-lr1e3,
@@ -54,13 +62,9 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --init runs/nba-cle-c150-aux1-p180/prior/best.safetensors "
                 "--config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180 --out runs/nba-cle-p180-init/prior"),
     # rule 40 (docs/RECIPE_STUDY.md): the constant-velocity residual frame, chosen by leave-one-location-out folds
-    "ethucy-eth": ("docs/logs/ethucy-eth-r3",
-                   "configs/ethucy-cpu.yaml data.dataset=ethucy:eth train.ema_warmup=true prior.ema_warmup=true "
-                   "model.cv_frame=true"),
+    "ethucy-eth": cv_frame_run("eth"),
     # rule 41: the same, chosen by holding zara's other recordings out of zara1's training data
-    "ethucy-zara1": ("docs/logs/ethucy-zara1-r3",
-                     "configs/ethucy-cpu.yaml data.dataset=ethucy:zara1 train.ema_warmup=true prior.ema_warmup=true "
-                     "model.cv_frame=true"),
+    "ethucy-zara1": cv_frame_run("zara1"),
     # the shipped stage 1 (runs/ethucy-hotel-cpu) trained 40 epochs more from its weights (docs/logs/ethucy-hotel-c40,
     # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/RECIPE_STUDY.md, rule 33)
     "ethucy-hotel": ({"vqvae": "docs/logs/ethucy-hotel-c40", "prior": "docs/logs/ethucy-hotel-c40"},
@@ -71,9 +75,7 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "runs/ethucy-hotel-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
                      "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0 --out runs/ethucy-hotel-c40/prior"),
     # rule 41 (docs/RECIPE_STUDY.md): rule 40's recipe, chosen by holding univ's place out of its own training data
-    "ethucy-univ": ("docs/logs/ethucy-univ-r3",
-                    "configs/ethucy-cpu.yaml data.dataset=ethucy:univ train.ema_warmup=true prior.ema_warmup=true "
-                    "model.cv_frame=true"),
+    "ethucy-univ": cv_frame_run("univ"),
     # stage 1 of docs/logs/ethucy-zara2-cpu80, stage 2 (60 epochs) of docs/logs/ethucy-zara2-cpu80-p60
     "ethucy-zara2": ({"vqvae": "docs/logs/ethucy-zara2-cpu80", "prior": "docs/logs/ethucy-zara2-cpu80-p60"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
