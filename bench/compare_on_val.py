@@ -8,6 +8,7 @@ Per-agent and joint (when scene-coherent) minADE/minFDE of N -> K k-means on the
     python bench/compare_on_val.py runs/A/prior/best.safetensors runs/B/prior/best.safetensors
     python bench/compare_on_val.py sdd --scenes 100000 --steps 20 \\
         --temperatures 0.8 1.0 1.25         # the prior's sampling temperature
+    python bench/compare_on_val.py runs/sdd-cfg/prior --guidances 1 1.5 2   # classifier-free guidance
     python bench/compare_on_val.py sdd --time-weights 0 1.5   # per-agent k-means time weight
     python bench/compare_on_val.py nba-cle --kmeans-restarts 1 10   # k-means runs, lowest inertia kept
     python bench/compare_on_val.py ethucy-eth --speed-caps inf 0.62 --stretch 2   # scenes faster than training's
@@ -25,9 +26,10 @@ draws the ``--scenes`` scenes at random instead of taking the first ones.
 
 The dataset and the validation split's carving (``data.val_by``) are the models' own: models
 trained on different fit splits cannot share a validation split and are refused together.
-Without ``--temperatures`` (``--time-weights``, ``--kmeans-restarts``, ``--speed-caps``) each model samples at its own
-temperature (k-means time weight, k-means restarts, speed cap): a shipped model at the one chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run
-file at 1 (0, 1); every row records them. Rows of one model, temperature and number of steps share one draw
+Without ``--temperatures`` (``--guidances``, ``--time-weights``, ``--kmeans-restarts``, ``--speed-caps``) each model
+samples at its own temperature (guidance, k-means time weight, k-means restarts, speed cap): a shipped model at the one
+chosen on validation, ``src/lrvq/weights/sample_steps.json``; a run file at 1 (1, 0, 1); every row records them.
+Guidance applies to priors trained with ``prior.context_dropout > 0`` (``LRVQ.guidance``). Rows of one model, temperature and number of steps share one draw
 of guesses when they share ``--seed`` (the reduction has its own stream), so they differ only in the reduction.
 """
 
@@ -92,6 +94,11 @@ def temperatures(model: lrvq.Forecaster, requested: list[float] | None) -> list[
     return list(requested) if requested else [model.model.sample_temperature]
 
 
+def guidances(model: lrvq.Forecaster, requested: list[float] | None) -> list[float]:
+    """The classifier-free guidance scales to score a model at: those asked for, else its own."""
+    return list(requested) if requested else [model.model.guidance]
+
+
 def time_weights(model: lrvq.Forecaster, requested: list[float] | None) -> list[float]:
     """The k-means time weights to score a model at: those asked for, else the one it loads with."""
     return list(requested) if requested else [model.model.kmeans_time_weight]
@@ -138,6 +145,9 @@ def main() -> None:
     ap.add_argument("--temperatures", type=float, nargs="+", default=None,
                     help="sampling temperatures of the prior's x0 logits (LRVQ.sample_temperature; 1: the paper's; "
                          "default: each model's own, i.e. a shipped model's validated one, else 1)")
+    ap.add_argument("--guidances", type=float, nargs="+", default=None,
+                    help="classifier-free guidance scales g (LRVQ.guidance; 1: the plain prior; needs a prior trained "
+                         "with prior.context_dropout > 0; default: each model's own, a shipped model's validated one, else 1)")
     ap.add_argument("--time-weights", type=float, nargs="+", default=None,
                     help="per-agent k-means time weights W (step t of T weighted by (t/T)**W; 0: the paper's "
                          "k-means; default: each model's own, i.e. a shipped model's validated one, else 0)")
@@ -157,6 +167,8 @@ def main() -> None:
     args = ap.parse_args()
     if any(t <= 0 for t in args.temperatures or ()):
         ap.error("--temperatures must be positive")
+    if any(not (math.isfinite(g) and g >= 0) for g in args.guidances or ()):
+        ap.error("--guidances must be numbers >= 0")
     if any(not w >= 0 for w in args.time_weights or ()):
         ap.error("--time-weights must be >= 0")
     if any(r < 1 for r in args.kmeans_restarts or ()):
@@ -169,6 +181,8 @@ def main() -> None:
         ap.error("--frame-stride must be >= 1")
     torch.set_num_threads(args.threads)
     models = {name: lrvq.load(name) for name in args.models}
+    if any(g != 1 for g in args.guidances or ()) and not all(m.model.denoiser.has_null_context for m in models.values()):
+        ap.error("--guidances other than 1 need priors trained with prior.context_dropout > 0")
     try:
         split = validation_of(models, args.dataset, args.val_by)
     except ValueError as e:
@@ -185,19 +199,22 @@ def main() -> None:
     val = stretched(pick_scenes(val, args.scenes, args.scene_seed), args.stretch)
     rows = []
     for name, model in models.items():
-        for temperature, weight, restarts, cap, steps in itertools.product(
-                temperatures(model, args.temperatures), time_weights(model, args.time_weights),
+        for temperature, guidance, weight, restarts, cap, steps in itertools.product(
+                temperatures(model, args.temperatures), guidances(model, args.guidances),
+                time_weights(model, args.time_weights),
                 kmeans_restarts(model, args.kmeans_restarts), speed_caps(model, args.speed_caps), args.steps):
             model.model.sample_temperature, model.model.kmeans_time_weight = temperature, weight
             model.model.kmeans_restarts, model.model.speed_cap = restarts, cap
+            model.model.guidance = guidance
             t = time.time()
             r = lrvq.evaluate(model, val, samples=args.samples, select=args.select, steps=steps, seed=args.seed)
             label = (f"{steps} steps" + (f", T = {temperature}" if temperature != 1.0 else "")
+                     + (f", guidance {guidance}" if guidance != 1.0 else "")
                      + (f", time weight {weight}" if weight else "")
                      + (f", {restarts} k-means runs" if restarts != 1 else "")
                      + (f", speed cap {cap}" if cap is not None else ""))
             print(f"{name} ({label}, {time.time() - t:.0f} s)\n{r.table()}", flush=True)
-            rows.append({"model": name, "steps": steps, "temperature": temperature, "time_weight": weight,
+            rows.append({"model": name, "steps": steps, "temperature": temperature, "guidance": guidance, "time_weight": weight,
                          "kmeans_restarts": restarts, "speed_cap": cap,
                          "seconds": round(time.time() - t, 1), "results": r.to_dict()})
     if args.out:

@@ -180,16 +180,41 @@ def test_predict(runs, capsys):
 
 @pytest.mark.parametrize("command", ["evaluate", "predict", "plot"])
 def test_forecasting_commands_take_every_sampler_flag(command):
-    """--temperature, --time-weight, --kmeans-restarts and --speed-cap on each forecasting command,
+    """--temperature, --time-weight, --kmeans-restarts, --speed-cap and --guidance on each forecasting command,
     passed to lrvq.load under their keyword names (None when not given: the model's own)."""
     parser = cli.build_parser()
     base = {"evaluate": ["--checkpoint", "x"], "predict": ["--checkpoint", "x", "--input", "a.csv", "--output", "b.csv"],
             "plot": ["--checkpoint", "x", "--scene", "0", "--output", "c.png"]}[command]
     given = parser.parse_args([command, *base, "--temperature", "0.5", "--time-weight", "1", "--kmeans-restarts", "3",
-                               "--speed-cap", "inf"])
+                               "--speed-cap", "inf", "--guidance", "2"])
     assert cli._sampler_overrides(given) == {"temperature": 0.5, "time_weight": 1.0, "kmeans_restarts": 3,
-                                             "speed_cap": float("inf")}
+                                             "speed_cap": float("inf"), "guidance": 2.0}
     assert set(cli._sampler_overrides(parser.parse_args([command, *base])).values()) == {None}
+
+
+def test_a_prior_trained_with_context_dropout_is_guided_by_evaluate(runs, capsys):
+    """prior.context_dropout trains a prior that --guidance can steer: g = 1 is its plain forecasts,
+    g = 2 others (recorded in the results); the plainly trained prior refuses --guidance 2 with a
+    clear error before any work, and a negative g is refused by the parser."""
+    root, csv = runs
+    data = f"data.dataset=csv:{csv}"
+    assert _main("train", "prior", "--vqvae", root / "vq" / "best.safetensors", "--out", root / "guided",
+                 "--no-progress", data, *TINY, "prior.context_dropout=0.2") == 0
+    args = ["evaluate", "--dataset", f"csv:{csv}", "--samples", 6, "--k", 3, "--steps", 2, "--limit", 8,
+            "--no-progress"]
+    guided = ["--checkpoint", root / "guided"]
+    assert _main(*args, *guided, "--output", root / "g0.json") == 0
+    assert _main(*args, *guided, "--guidance", 1, "--output", root / "g1.json") == 0
+    assert _main(*args, *guided, "--guidance", 2, "--output", root / "g2.json") == 0
+    plain, one, two = (json.loads((root / f).read_text()) for f in ("g0.json", "g1.json", "g2.json"))
+    assert "guidance" not in plain["extra"]["params"] and two["extra"]["params"]["guidance"] == 2.0
+    assert plain["horizons"] == one["horizons"] != two["horizons"]
+    capsys.readouterr()
+    assert _main(*args, "--checkpoint", root / "prior", "--guidance", 2) == 2
+    assert "trained without context dropout" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        _main(*args, *guided, "--guidance", "-1")
+    assert exit_.value.code == 2 and "number >= 0" in capsys.readouterr().err
 
 
 def test_predict_with_a_speed_cap_writes_other_forecasts(runs):

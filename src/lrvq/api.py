@@ -241,7 +241,8 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
          temperature: float | None = None, time_weight: float | None = None,
-         kmeans_restarts: int | None = None, speed_cap: float | None = None) -> Forecaster:
+         kmeans_restarts: int | None = None, speed_cap: float | None = None,
+         guidance: float | None = None) -> Forecaster:
     """A trained forecaster from a shipped name (``"sdd"``, ``"nfl"``, ...), a ``.safetensors``
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
 
@@ -254,7 +255,9 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     the number of per-agent k-means runs of which the lowest-inertia one is kept (validated, else 1).
     ``speed_cap`` (> 0, data units per step) likewise: a scene whose agents' mean observed step
     is longer is forecast shrunk to it and the forecasts stretched back (validated, else none;
-    ``math.inf``: none; see :func:`lrvq.models.lrvq.shrink_fast_scenes`).
+    ``math.inf``: none; see :func:`lrvq.models.lrvq.shrink_fast_scenes`). ``guidance`` (>= 0) the
+    classifier-free guidance scale g of a prior trained with ``prior.context_dropout > 0`` (validated,
+    else 1: the plain conditional prior; see ``LRVQ.guidance``).
     """
     if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a positive number, got {temperature!r}")
@@ -265,6 +268,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
         raise ValueError(f"kmeans_restarts must be an integer >= 1, got {kmeans_restarts!r}")
     if speed_cap is not None and not (speed_cap > 0):  # inf is allowed: no cap
         raise ValueError(f"speed_cap must be a positive number (inf: no cap), got {speed_cap!r}")
+    if guidance is not None and not (math.isfinite(guidance) and guidance >= 0):
+        raise ValueError(f"guidance must be a number >= 0, got {guidance!r}")
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
@@ -275,6 +280,11 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     model.kmeans_restarts = int(kmeans_restarts if kmeans_restarts is not None else chosen.get("kmeans_restarts", 1))
     cap = float(speed_cap if speed_cap is not None else chosen.get("speed_cap", math.inf))
     model.speed_cap = cap if math.isfinite(cap) else None
+    g = float(guidance if guidance is not None else chosen.get("guidance", 1.0))
+    if g != 1.0 and not model.denoiser.has_null_context:
+        raise ValueError(f"guidance={g}: {path} has a prior trained without context dropout "
+                         "(prior.context_dropout=0), so it cannot be guided; use guidance 1")
+    model.guidance = g
     return Forecaster(model, meta, str(name_or_path))
 
 

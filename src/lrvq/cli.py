@@ -143,17 +143,23 @@ SPEED_CAP_HELP = ("a scene whose agents' mean observed step (data units per step
                   "it, the forecasts stretched back (default: the cap chosen on validation for a shipped model, "
                   "else none; inf: none)")
 
+_guidance = _time_weight  # a finite number >= 0
+GUIDANCE_HELP = ("classifier-free guidance scale g of a prior trained with prior.context_dropout > 0: each reverse "
+                 "step samples log p_u + g (log p_c - log p_u) (default: the g chosen on validation for a shipped "
+                 "model, else 1, the plain conditional prior)")
+
 # The forecaster's sampling / reduction knobs: flag, lrvq.load keyword, type, help, whose knob it is.
 SAMPLER_FLAGS = (
     ("--temperature", "temperature", _temperature, TEMPERATURE_HELP, "the prior's"),
     ("--time-weight", "time_weight", _time_weight, TIME_WEIGHT_HELP, "the forecaster's k-means'"),
     ("--kmeans-restarts", "kmeans_restarts", _positive_int, KMEANS_RESTARTS_HELP, "the forecaster's k-means'"),
     ("--speed-cap", "speed_cap", _speed_cap, SPEED_CAP_HELP, "the forecaster's"),
+    ("--guidance", "guidance", _guidance, GUIDANCE_HELP, "the prior's"),
 )
 
 
 def _add_sampler_flags(p: argparse.ArgumentParser) -> None:
-    """--temperature, --time-weight, --kmeans-restarts, --speed-cap: overrides of lrvq.load."""
+    """--temperature, --time-weight, --kmeans-restarts, --speed-cap, --guidance: overrides of lrvq.load."""
     for flag, _, kind, help_text, _ in SAMPLER_FLAGS:
         p.add_argument(flag, type=kind, default=None, help=help_text)
 
@@ -299,7 +305,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
     the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes (a list of
     them when ``select`` names several methods, comma-separated). ``sampler``: keyword arguments of
-    :func:`lrvq.load` (temperature, time_weight, kmeans_restarts, speed_cap). ``resume``: a progress
+    :func:`lrvq.load` (temperature, time_weight, kmeans_restarts, speed_cap, guidance). ``resume``: a progress
     file (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
     import lrvq
     from lrvq.checkpoints import read_checkpoint

@@ -94,6 +94,10 @@ class PriorConfig:
     schedule: str = "linear"  # linear | cosine
     aux_weight: float = 1e-3  # lambda of the auxiliary x0 loss
     adaptive_aux: bool = False  # scale lambda by 2 - (t-1)/Psi, as VQ-Diffusion's (and the authors') code
+    # fraction of training scenes whose context (the past) is replaced by a learned null memory, so
+    # that the prior also learns p(codes) without context: classifier-free guidance at sampling
+    # (LRVQ.guidance, lrvq.load(guidance=)); 0: off, the paper's prior
+    context_dropout: float = 0.0
     d_model: int = 64
     heads: int = 8
     mlp_dim: int = 128
@@ -344,7 +348,7 @@ RANGES: dict[str, tuple] = {
                      (v.startswith("cuda:") and v[5:].isdigit()), "cpu, cuda, cuda:N or mps"),
     "train.out_dir": (lambda v: bool(v.strip()), "a folder path"),
     "prior.steps": _at_least(1), "prior.schedule": _one_of("linear", "cosine"),
-    "prior.aux_weight": _at_least(0), "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
+    "prior.aux_weight": _at_least(0), "prior.context_dropout": _FRACTION, "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
     "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
     "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
     "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.scale_range": _POSITIVE, "prior.val_every": _at_least(1),

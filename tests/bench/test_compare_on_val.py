@@ -127,6 +127,12 @@ def test_models_are_scored_at_their_own_speed_cap_unless_told(compare, shipped):
     assert compare.speed_caps(shipped["sdd"], [float("inf"), 0.6]) == [None, 0.6]
 
 
+def test_models_are_scored_at_their_own_guidance_unless_told(compare, shipped):
+    for name, model in shipped.items():
+        assert compare.guidances(model, None) == [model.model.guidance] == [1.0]  # no shipped prior is guided
+    assert compare.guidances(shipped["sdd"], [1.0, 2.0]) == [1.0, 2.0]
+
+
 def test_stretched_scales_every_scene_about_its_centre(compare):
     from lrvq.data.augment import scene_centre
     from lrvq.data.stats import scene_step_length
@@ -148,6 +154,8 @@ def test_stretched_scales_every_scene_about_its_centre(compare):
     (["--stretch", "0"], "--stretch must be a positive number"),
     (["--speed-caps", "0"], "--speed-caps must be positive"),
     (["--held-out"], "--held-out: the models were not trained with data.hold_out"),
+    (["--guidances", "-1"], "--guidances must be numbers >= 0"),
+    (["--guidances", "1", "2"], "--guidances other than 1 need priors trained with prior.context_dropout > 0"),
 ])
 def test_bad_validation_transforms_are_refused_before_scoring(tmp_path, flags, message):
     out = tmp_path / "val.json"

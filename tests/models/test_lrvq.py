@@ -332,3 +332,53 @@ def test_a_speed_cap_forecasts_fast_scenes_as_their_shrunk_copies_and_leaves_the
     assert not torch.allclose(capped[fast], plain[fast])
     assert (capped[~mask] == 0).all()  # padding stays zero
     model.speed_cap = None
+
+
+def _guided_model(seed=0):
+    torch.manual_seed(seed)
+    cfg = tiny_config("prior.context_dropout=0.5")
+    vq = VQVAE(cfg.model, INFO.past_len, INFO.future_len, INFO.scale)
+    return LRVQ(vq, cfg.prior, 1.0)
+
+
+def test_context_dropout_trains_the_null_memory_and_only_in_training():
+    """A training forward drops whole scenes' contexts (seeded by the generator), so the null
+    memory gets a gradient; in eval mode (validation loss) nothing is dropped."""
+    model, batch = _guided_model().train(), _batch(8)
+    out = model(batch, generator=torch.Generator().manual_seed(0))
+    out["loss"].backward()
+    assert model.denoiser.null_context.grad is not None and model.denoiser.null_context.grad.abs().sum() > 0
+    model.eval()
+    t = torch.full((8,), 5)
+    a = model(batch, t=t, generator=torch.Generator().manual_seed(1))["loss"]
+    model.context_dropout = 0.0
+    assert torch.equal(a, model(batch, t=t, generator=torch.Generator().manual_seed(1))["loss"])
+
+
+def test_guidance_one_is_the_plain_chain_zero_ignores_the_past_and_others_differ():
+    """g = 1 is the conditional chain bit for bit (no second pass); g = 0 samples the
+    unconditional prior, whose codes do not depend on the past; g = 2 is another chain from the
+    same seed; the results' params record g; a prior without a null memory cannot be guided."""
+    model, batch = _guided_model().eval(), _batch()
+
+    def codes(g, past=batch.past):
+        model.guidance = g
+        return model.sample_codes(past, batch.agent_mask, 6, steps=4, generator=torch.Generator().manual_seed(3))[0]
+
+    calls = []
+    forward = model.denoiser.forward_samples
+    model.denoiser.forward_samples = lambda x, *a: calls.append(1) or forward(x, *a)
+    plain = codes(1.0)
+    assert len(calls) == 4  # one denoiser pass per reverse step
+    model.denoiser.forward_samples = forward
+    moved = batch.past + 0.5 * torch.randn(batch.past.shape, generator=torch.Generator().manual_seed(4))
+    assert not torch.equal(plain, codes(1.0, moved))
+    assert torch.equal(codes(0.0), codes(0.0, moved))
+    assert not torch.equal(plain, codes(2.0))
+    assert ForecastPredictor(model).params()["guidance"] == 2.0
+    model.guidance = 1.0
+    assert "guidance" not in ForecastPredictor(model).params()
+    unguidable = _model().eval()
+    unguidable.guidance = 2.0
+    with pytest.raises(ValueError, match="context dropout"):
+        unguidable.sample_codes(batch.past, batch.agent_mask, 2, steps=2)

@@ -124,3 +124,26 @@ def test_sampling_form_equals_the_packed_form():
     with torch.no_grad():
         fast = net.forward_samples(x_t, 7, net.fold_context(h.index_select(0, source[::S])), rep)
     assert torch.allclose(fast, reference, atol=1e-5), (fast - reference).abs().max()
+
+
+def test_a_dropped_context_is_the_null_memory_whatever_the_past():
+    """With prior.context_dropout > 0 the denoiser holds a learned null memory: a scene whose
+    context is dropped gets the same logits whatever its past (the unconditional prior), the
+    others still depend on theirs; without context dropout there is no null memory (older
+    checkpoints load unchanged) and asking for it is refused."""
+    import pytest
+
+    torch.manual_seed(0)
+    net = CodeDenoiser(C, T, D_CTX, tiny_config("prior.dropout=0.0", "prior.context_dropout=0.1").prior).eval()
+    assert net.has_null_context and "null_context" in net.state_dict()
+    x_t, t, h, mask = _inputs()
+    drop = torch.tensor([True, False, True])
+    other = h + 3 * torch.randn(h.shape, generator=torch.Generator().manual_seed(5))
+    a, b = net(x_t, t, h, mask, drop_context=drop), net(x_t, t, other, mask, drop_context=drop)
+    assert torch.allclose(a[0][mask[0]], b[0][mask[0]], atol=1e-6) and torch.allclose(a[2], b[2], atol=1e-6)
+    assert not torch.allclose(a[1][mask[1]], b[1][mask[1]], atol=1e-4)
+    assert torch.equal(a[1], net(x_t, t, h, mask)[1])  # a kept context is the plain forward
+    plain = _net()
+    assert not plain.has_null_context and "null_context" not in plain.state_dict()
+    with pytest.raises(ValueError, match="context dropout"):
+        plain.fold_context(h[mask], null=True)

@@ -90,6 +90,23 @@ def test_a_validated_temperature_is_applied_by_load_and_can_be_overridden(tmp_pa
             lrvq.load("a", temperature=bad)
 
 
+def test_a_validated_guidance_is_read_and_refused_for_a_prior_without_a_null_memory(tmp_path, monkeypatch):
+    """A "guidance" in the validation table is read like the other knobs; lrvq.load applies it
+    only to a prior trained with context dropout, so for the shipped (plain) prior it is a clear
+    error unless overridden by guidance=1; nonsense is refused."""
+    import lrvq
+
+    weights = _shipped_pair(tmp_path, monkeypatch, {"steps": 3, "guidance": 2.0})
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "guidance": 2.0}
+    with pytest.raises(ValueError, match="trained without context dropout"):
+        lrvq.load("a")
+    assert lrvq.load("a", guidance=1.0).model.guidance == 1.0
+    assert lrvq.load("b").model.guidance == 1.0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="guidance must be a number >= 0"):
+            lrvq.load("b", guidance=bad)
+
+
 @pytest.mark.parametrize("key, argument, chosen, default, other, bads, message", [
     ("kmeans_time_weight", "time_weight", 1.5, 0.0, 2.0, (-1.0, float("nan"), float("inf")),
      "time_weight must be a number >= 0"),

@@ -52,11 +52,11 @@ def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batc
                    seed: int = 0) -> float:
     """Fraction of the codes of real agents (every future step) that one sampled reverse chain
     of ``steps`` steps (None: all Psi, the authors' protocol) reproduces exactly. The chain
-    samples at temperature 1 whatever the model's sampling temperature: this measures the
-    prior itself, as the authors' code does."""
-    was, temperature = model.training, model.sample_temperature
+    samples at temperature 1 and without guidance whatever the model's sampling settings: this
+    measures the prior itself, as the authors' code does."""
+    was, temperature, guidance = model.training, model.sample_temperature, model.guidance
     model.eval()
-    model.sample_temperature = 1.0
+    model.sample_temperature, model.guidance = 1.0, 1.0
     device = next(model.parameters()).device
     gen = torch.Generator(device=device).manual_seed(seed)
     hits = total = 0
@@ -70,5 +70,5 @@ def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batc
             total += int(real.sum()) * target.shape[-1]
     finally:
         model.train(was)
-        model.sample_temperature = temperature
+        model.sample_temperature, model.guidance = temperature, guidance
     return hits / max(total, 1)

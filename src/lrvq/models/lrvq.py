@@ -37,12 +37,17 @@ class LRVQ(nn.Module):
         self.denoiser = CodeDenoiser(C, vqvae.future_len, vqvae.cfg.d_model, prior_cfg)
         self.aux_weight = prior_cfg.aux_weight
         self.adaptive_aux = bool(getattr(prior_cfg, "adaptive_aux", False))
+        self.context_dropout = float(getattr(prior_cfg, "context_dropout", 0.0))
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         # x0 logits are divided by this at every reverse step (1: the paper's sampler; swept on
         # validation by bench/compare_on_val.py --temperatures, docs/BENCHMARKS.md; lrvq.load sets
         # a shipped model's validated one from weights/sample_steps.json)
         self.sample_temperature = 1.0
+        # classifier-free guidance scale g: every reverse step uses log p_u + g (log p_c - log p_u),
+        # p_c the prior given the scene's past, p_u with that context replaced by the null memory
+        # (needs prior.context_dropout > 0 in training); 1: the plain conditional prior, the paper's
+        self.guidance = 1.0
         # per-agent k-means weighs step t of T by (t / T) ** this (0: the paper's plain k-means;
         # lrvq.load sets a shipped model's validated one, see lrvq.sampling.select)
         self.kmeans_time_weight = 0.0
@@ -77,7 +82,10 @@ class LRVQ(nn.Module):
         if t is None:
             t = torch.randint(1, self.diffusion.steps + 1, (B,), device=codes.device, generator=generator)
         x_t = self.diffusion.q_sample(codes, t, generator)
-        logits = self.denoiser(x_t, t, enc["h_ctx"], mask)  # (B, A, T, C)
+        drop = None
+        if self.training and self.context_dropout > 0:  # classifier-free guidance's unconditional prior
+            drop = torch.rand(B, device=codes.device, generator=generator) < self.context_dropout
+        logits = self.denoiser(x_t, t, enc["h_ctx"], mask, drop_context=drop)  # (B, A, T, C)
         weight = mask[:, :, None].expand_as(codes)
         loss = self.diffusion.loss(logits, codes, x_t, t, aux_weight=self.aux_weight, weight=weight,
                                    adaptive_aux=self.adaptive_aux)
@@ -131,18 +139,19 @@ class LRVQ(nn.Module):
         rep, source = layout.repeat(S, agent_major=True)
         if isinstance(generator, SceneRNG):  # each scene's rows draw from that scene's generator
             generator = scene_rows(generator, rep, S)
-        folded = self.denoiser.fold_context(h_p.index_select(0, source[::S]))
+        h_agents = h_p.index_select(0, source[::S])
+        folded = self.denoiser.fold_context(h_agents)
+        guided = self.guidance != 1.0
+        folded_null = self.denoiser.fold_context(h_agents, null=True) if guided else None
         retain_freed_memory()  # the chain allocates and frees the same large activations each step
         parts = self._guess_parts(layout, S, rep)
         x = torch.full((rep.N, vq.future_len), self.diffusion.mask_index, dtype=torch.long, device=past.device)
         for i, (t, t_prev) in enumerate(zip(ts[:-1], ts[1:])):
-            if i == 0:
-                # every guess starts all-[MASK], so the S guesses of an agent get the same
-                # logits: one denoiser row per agent (same order: agent-major), repeated S times
-                one, _ = layout.repeat(1, agent_major=True)
-                logits = self.denoiser.forward_samples(x[::S], t, folded, one).repeat_interleave(S, dim=0)
-            else:
-                logits = self._denoise(x, t, folded, parts)
+            logits = self._x0_logits(x, t, folded, parts, layout, S, first=i == 0)
+            if guided:
+                cond = logits.log_softmax(-1)
+                uncond = self._x0_logits(x, t, folded_null, parts, layout, S, first=i == 0).log_softmax(-1)
+                logits = uncond + self.guidance * (cond - uncond)
             if self.sample_temperature != 1.0:
                 logits = logits / self.sample_temperature
             x = self.diffusion.reverse_step(logits, x, t, t_prev, generator=generator)
@@ -166,6 +175,15 @@ class LRVQ(nn.Module):
             rows = (base + torch.arange(start, stop, device=layout.device)).reshape(-1)
             parts.append((rows, layout.repeat(stop - start, agent_major=True)[0]))
         return parts
+
+    def _x0_logits(self, x: Tensor, t: int, folded, parts, layout: AgentLayout, S: int, first: bool) -> Tensor:
+        """The denoiser's x0 logits of every guess row at step ``t`` given ``folded`` context."""
+        if first:
+            # every guess starts all-[MASK], so the S guesses of an agent get the same
+            # logits: one denoiser row per agent (same order: agent-major), repeated S times
+            one, _ = layout.repeat(1, agent_major=True)
+            return self.denoiser.forward_samples(x[::S], t, folded, one).repeat_interleave(S, dim=0)
+        return self._denoise(x, t, folded, parts)
 
     def _denoise(self, x: Tensor, t: int, folded, parts: list[tuple[Tensor | None, AgentLayout]]) -> Tensor:
         """Logits of every guess row, one denoiser call per part of :meth:`_guess_parts`."""
@@ -382,6 +400,8 @@ class ForecastPredictor:
                   "steps": self.steps or self.model.sample_steps, "rng": "per-scene (lrvq.rng)"}
         if self.model.sample_temperature != 1.0:
             params["temperature"] = self.model.sample_temperature
+        if self.model.guidance != 1.0:
+            params["guidance"] = self.model.guidance
         if self.model.kmeans_time_weight and select == "kmeans":  # only per-agent k-means uses it
             params["kmeans_time_weight"] = self.model.kmeans_time_weight
         if self.model.kmeans_restarts != 1 and select == "kmeans":

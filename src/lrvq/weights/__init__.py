@@ -18,7 +18,8 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     one, ``"temperature"`` (the prior's x0-logit temperature; absent means 1, the paper's) and
     ``"kmeans_time_weight"`` (per-agent k-means time weight; absent means 0, the paper's k-means)
     and ``"kmeans_restarts"`` (per-agent k-means runs, the lowest inertia kept; absent means 1)
-    and ``"speed_cap"`` (scenes faster than this are forecast shrunk to it, LRVQ.speed_cap; absent: none).
+    and ``"speed_cap"`` (scenes faster than this are forecast shrunk to it, LRVQ.speed_cap; absent: none)
+    and ``"guidance"`` (classifier-free guidance scale, LRVQ.guidance; absent means 1, the plain prior).
     Empty for any other checkpoint, which keeps its config's ``prior.sample_steps``, T = 1 and plain k-means."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
@@ -28,7 +29,7 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     if not entry:
         return {}
     out = {"steps": int(entry["steps"])}
-    for key in ("temperature", "kmeans_time_weight", "speed_cap"):
+    for key in ("temperature", "kmeans_time_weight", "speed_cap", "guidance"):
         if key in entry:
             out[key] = float(entry[key])
     if "kmeans_restarts" in entry:
