@@ -217,6 +217,27 @@ def test_a_prior_trained_with_context_dropout_is_guided_by_evaluate(runs, capsys
     assert exit_.value.code == 2 and "number >= 0" in capsys.readouterr().err
 
 
+def test_init_moves_a_prior_between_plain_and_context_dropout(runs):
+    """--init of a plain prior into one trained with context dropout keeps every trained weight and
+    starts a fresh null memory; a guided prior fine-tuned plainly drops its null memory."""
+    from lrvq.checkpoints import read_checkpoint
+
+    root, csv = runs
+    data = f"data.dataset=csv:{csv}"
+    vq = root / "vq" / "best.safetensors"
+    assert _main("train", "prior", "--vqvae", vq, "--init", root / "prior", "--out", root / "to_guided",
+                 "--no-progress", data, *TINY, "prior.context_dropout=0.2", "prior.lr=1e-12") == 0
+    start, _ = read_checkpoint(root / "prior" / "best.safetensors")
+    guided, _ = read_checkpoint(root / "to_guided" / "last.safetensors")
+    assert "model.denoiser.null_context" in guided and "model.denoiser.null_context" not in start
+    moved = [k for k in start if k.startswith("model.denoiser.")
+             and not torch.allclose(start[k].float(), guided[k].float(), atol=1e-6)]
+    assert moved == []  # lr 1e-12: still the trained weights
+    assert _main("train", "prior", "--vqvae", vq, "--init", root / "to_guided", "--out", root / "to_plain",
+                 "--no-progress", data, *TINY) == 0
+    assert "model.denoiser.null_context" not in read_checkpoint(root / "to_plain" / "last.safetensors")[0]
+
+
 def test_predict_with_a_speed_cap_writes_other_forecasts(runs):
     root, csv = runs
     args = ["predict", "--checkpoint", root / "prior", "--input", csv, "--k", 3, "--samples", 6, "--steps", 2,

@@ -177,7 +177,14 @@ def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[s
     if prefix is None:
         wanted = "a stage-1 (vqvae) or stage-2 (prior) checkpoint" if part == "vqvae" else "a stage-2 (prior) checkpoint"
         raise ValueError(f"{path}: not {wanted} (stage={stage!r}), so it has no {part} weights to start from")
-    load_model_weights(module, part_weights(tensors, prefix), path)
+    weights = part_weights(tensors, prefix)
+    if part == "denoiser":  # the null memory of context dropout is optional either way:
+        null = getattr(module, "null_context", None)
+        if null is None:  # a guided prior fine-tuned without context dropout drops it
+            weights.pop("model.null_context", None)
+        elif "model.null_context" not in weights:  # a plain prior fine-tuned with it starts a fresh one
+            weights["model.null_context"] = null.detach().clone()
+    load_model_weights(module, weights, path)
     return {**meta, "init_sha256": file_sha256(path)}
 
 
