@@ -57,7 +57,7 @@ def main() -> None:
         ax.set_xlabel(args.x)
         ax.set_ylabel(f"per-agent min{name} ({unit}, {horizon} s)")
         ax.grid(alpha=0.3)
-    axes[0].legend()
+    axes[0].legend(fontsize=8)
     if args.title:
         fig.suptitle(args.title)
     fig.tight_layout()
