@@ -48,3 +48,24 @@ def test_the_script_writes_the_png_or_nothing(tmp_path):
     r = subprocess.run([sys.executable, str(SCRIPT), f"G={a}", "--x", "speed", "--output", str(bad)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "no 'speed'" in r.stderr and not bad.exists()
+
+
+def test_rows_at_one_knob_value_are_averaged_and_where_filters_rows(plot, tmp_path):
+    seed0 = tmp_path / "s0.json"
+    seed0.write_text(json.dumps({"rows": [
+        {"steps": 20, "temperature": 0.8, "results": {"unit": "px", "horizons": {"4.8": {"ade": 8.0, "fde": 13.0}}}},
+        {"steps": 20, "temperature": 1.0, "results": {"unit": "px", "horizons": {"4.8": {"ade": 9.0, "fde": 14.0}}}}]}))
+    seed1 = tmp_path / "s1.json"
+    seed1.write_text(json.dumps({"rows": [
+        {"steps": 20, "temperature": 0.8, "results": {"unit": "px", "horizons": {"4.8": {"ade": 8.2, "fde": 13.4}}}},
+        {"steps": 40, "temperature": 0.8, "results": {"unit": "px", "horizons": {"4.8": {"ade": 8.1, "fde": 13.1}}}}]}))
+    xs, ade, fde, _, _ = plot.series([seed0, seed1], "steps", None, {"temperature": 0.8})
+    assert xs == [20.0, 40.0] and ade == pytest.approx([8.1, 8.1]) and fde == pytest.approx([13.2, 13.1])
+    xs, ade, _, _, _ = plot.series([seed0], "steps", None)  # no filter: both temperatures averaged
+    assert xs == [20.0] and ade == pytest.approx([8.5])
+    with pytest.raises(SystemExit, match="no rows"):
+        plot.series([seed0], "steps", None, {"temperature": 0.5})
+    assert plot.parse_where(["temperature=0.8", "guidance=1"]) == {"temperature": 0.8, "guidance": 1.0}
+    for bad in ("temperature", "temperature=warm", "=1"):
+        with pytest.raises(SystemExit, match="KEY=NUMBER"):
+            plot.parse_where([bad])
