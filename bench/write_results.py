@@ -399,6 +399,99 @@ def ethucy_section() -> list[str]:
     return lines
 
 
+# The accuracy issue's targets on the whole test splits (per-agent 200 -> 20, the shipped models):
+# (results key, horizon, what, at most ADE20, at most FDE20); reconstruction targets separately.
+FORECAST_TARGETS = (("sdd", "4.8", "SDD ADE20/FDE20 at 4.8 s (px)", 7.86, 12.68),
+                    ("nfl", "3.2", "NFL ADE20/FDE20 at 3.2 s (m)", 1.10, 1.90),
+                    ("nba-cle", "4.0", "nba-cle ADE20/FDE20 at 4 s (m)", 0.95, 1.25))
+RECON_TARGETS = (("sdd", "SDD stage-1 reconstruction ADE (px)", 3.5), ("nfl", "NFL stage-1 reconstruction ADE (m)", 0.30))
+ETHUCY_TARGET = (0.25, 0.45)  # five-scene average; and every scene >= 10% below sampled CV on both
+SDD_BUDGET_MIN = 180.0  # both stages in at most 3 CPU-hours
+# CPU-min of the shipped SDD chain's stages whose logs are not in docs/logs (the first, 300-epoch
+# stage 1, runs/sdd-video-scale: its log was lost with an older machine; quoted from it when shipped)
+SDD_CHAIN_LOST = {"the first stage 1, 300 epochs of runs/sdd-video-scale": 48.4}
+SDD_CHAIN_LOGS = ("docs/logs/sdd-c200-lr1e3/vqvae", "docs/logs/sdd-c400-lr1e3/vqvae",
+                  "docs/logs/sdd-c600-lr1e3/vqvae", "docs/logs/sdd-c600-aux1-p300/prior")
+
+
+def _status(value: float, target: float, unit: str) -> str:
+    return "met" if value <= target else f"**missed by {value - target:.2f} {unit}** ({(value / target - 1):.1%})"
+
+
+def log_cpu_minutes(folder: str) -> float | None:
+    """CPU-minutes of one training stage from its log (None if the log or its CPU times are missing)."""
+    log = Path(folder) / "log.jsonl"
+    if not log.exists():
+        return None
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    if not rows or not all("cpu_seconds" in r for r in rows):
+        return None
+    return sum(r["cpu_seconds"] for r in rows) / 60
+
+
+def targets_section() -> list[str]:
+    """Where each target of the accuracy issue stands, from the results files of the shipped models."""
+    lines = ["## Targets of the accuracy issue, where they stand", "",
+             "Whole test splits, the shipped models, per-agent 200 -> 20 k-means (each dataset's section below "
+             "has the full table and the commands; \"Where we are behind, and why\" at the end says what was tried).", "",
+             "| target | at most | shipped | status |", "|---|---|---|---|"]
+    for key, name, target in RECON_TARGETS:
+        r = load(f"{key}_lrvq_kmeans")
+        if r is not None:
+            v = r["extra"]["reconstruction"]["recon_ade"]
+            lines.append(f"| {name} | {target:.2f} | {v:.2f} | {_status(v, target, r['unit'])} |")
+    for key, h, name, ta, tf in FORECAST_TARGETS:
+        r = load(f"{key}_lrvq_kmeans")
+        if r is None or h not in r["horizons"]:
+            continue
+        a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
+        both = "met" if a <= ta and f <= tf else "; ".join(
+            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("ADE20", a, ta), ("FDE20", f, tf)) if v > t)
+        lines.append(f"| {name} | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+    scenes = []
+    for s in ETHUCY:
+        r, sc = load(f"ethucy-{s}_lrvq_kmeans"), load(f"baseline_ethucy-{s}_cv-sampled")
+        if r is None or sc is None or sc["num_agents"] != r["num_agents"]:
+            break
+        m, b = r["horizons"]["4.8"], sc["horizons"]["4.8"]
+        scenes.append((s, m["ade"], m["fde"], 1 - m["ade"] / b["ade"], 1 - m["fde"] / b["fde"]))
+    if len(scenes) == len(ETHUCY):
+        a = sum(x[1] for x in scenes) / len(scenes)
+        f = sum(x[2] for x in scenes) / len(scenes)
+        ta, tf = ETHUCY_TARGET
+        both = "met" if a <= ta and f <= tf else f"missed (ADE20 {_status(a, ta, 'm')}, FDE20 {_status(f, tf, 'm')})"
+        lines.append(f"| ETH/UCY five-scene average ADE20/FDE20 at 4.8 s (m) | {ta:.2f}/{tf:.2f} | {a:.3f}/{f:.3f} | {both} |")
+        worst = min(scenes, key=lambda x: min(x[3], x[4]))
+        margin = min(worst[3], worst[4])
+        lines.append(f"| ETH/UCY every scene below sampled CV on ADE20 and FDE20 | -10% | worst: {worst[0]} "
+                     f"{-worst[3]:+.1%}/{-worst[4]:+.1%} | {'met' if margin >= 0.10 else f'**missed** ({worst[0]})'} |")
+    chain = [(folder, log_cpu_minutes(folder)) for folder in SDD_CHAIN_LOGS]
+    if all(m is not None for _, m in chain):
+        total = sum(SDD_CHAIN_LOST.values()) + sum(m for _, m in chain)
+        parts = " + ".join([f"{m:.1f}" for m in SDD_CHAIN_LOST.values()] + [f"{m:.1f}" for _, m in chain])
+        lines.append(f"| SDD training, both stages (CPU-min) | {SDD_BUDGET_MIN:.0f} | {total:.1f} | "
+                     f"{'met' if total <= SDD_BUDGET_MIN else '**over**'} |")
+        lines += ["", f"SDD's chain: {parts} CPU-min: {'; '.join(SDD_CHAIN_LOST)} (its log was lost with an older "
+                  f"machine: the figure quoted when it shipped), then the CPU time that the logs of "
+                  f"{', '.join(f for f, _ in chain)} record (summed unrounded)."]
+    if any(line.startswith("| SDD") and "missed" in line for line in lines):
+        lines += ["", SDD_MISSED]
+    return lines + [""]
+
+
+SDD_MISSED = (
+    "**What was tried where a target is missed (SDD), and the next lever.** First the stage-1 recipe study on "
+    "validation (below: validation reconstruction against CPU-minutes, the same model size; table and commands in "
+    "docs/RECIPE_STUDY.md), then one rule after another, each written before its numbers and judged on held-out "
+    "training videos: longer stage 1s and restarts at the peak learning rate, scale augmentation, priors on rotated "
+    "scenes, longer and 2-layer priors, a heavier x0 loss, the constant-velocity residual frame, sampling temperature, "
+    "reverse steps, the k-means time weight and classifier-free guidance (\"Where we are behind, and "
+    "why\" at the end of this page; docs/RECIPE_STUDY.md, \"What next\", lists which won). Next levers, none tried: a "
+    "stage 1 trained with a term for the prior's loss (each sharper stage 1 so far was harder for its prior), a "
+    "smaller codebook with the longer stage 1, and selection on several held-out-video folds (one pair of videos "
+    "decides a 1.4% margin today).\n\n![recipe study: validation reconstruction against CPU-minutes](img/recipe_study_sdd.png)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--summarise-runs", action="store_true", help="refresh *_training.json from runs/")
@@ -408,6 +501,7 @@ def main() -> None:
         summarise_runs()
     head = Path("docs/results_intro.md").read_text()
     out = [head]
+    out += targets_section()
     out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
     out += dataset_section("NFL (metres)", "nfl", "nfl",
                            "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "

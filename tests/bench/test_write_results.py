@@ -1,0 +1,81 @@
+"""bench/write_results.py: the accuracy issue's targets table, built from results files."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "write_results.py"
+
+
+@pytest.fixture()
+def wr(tmp_path, monkeypatch):
+    """The script as a module, reading results from an empty docs/results under tmp_path."""
+    spec = importlib.util.spec_from_file_location("write_results", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    monkeypatch.setattr(module, "RES", tmp_path / "docs" / "results")
+    return module
+
+
+def _result(wr, name, unit, horizons, agents=10, recon=None):
+    body = {"unit": unit, "num_agents": agents,
+            "horizons": {h: {"ade": a, "fde": f} for h, (a, f) in horizons.items()}, "extra": {}}
+    if recon is not None:
+        body["extra"]["reconstruction"] = {"recon_ade": recon}
+    (wr.RES / f"{name}.json").write_text(json.dumps(body))
+
+
+def _log(folder, cpu_seconds):
+    Path(folder).mkdir(parents=True)
+    rows = [{"epoch": i + 1, "seconds": s, "cpu_seconds": s} for i, s in enumerate(cpu_seconds)]
+    (Path(folder) / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def _row(lines, start):
+    return next(line for line in lines if line.startswith(f"| {start}"))
+
+
+def test_met_and_missed_targets_with_the_miss_in_units_and_percent(wr):
+    _result(wr, "sdd_lrvq_kmeans", "px", {"4.8": (8.0, 12.0)}, recon=3.78)
+    _result(wr, "nfl_lrvq_kmeans", "m", {"1.0": (0.2, 0.3), "3.2": (1.2, 1.8)}, recon=0.29)
+    lines = wr.targets_section()
+    assert "missed by 0.28 px** (8.0%)" in _row(lines, "SDD stage-1")
+    assert _row(lines, "NFL stage-1").endswith("| met |")
+    sdd = _row(lines, "SDD ADE20")
+    assert "ADE20 **missed by 0.14 px**" in sdd and "FDE20" not in sdd.split("|")[-2]  # FDE20 12.0 <= 12.68
+    nfl = _row(lines, "NFL ADE20")
+    assert "| 1.20/1.80 |" in nfl and "ADE20 **missed by 0.10 m**" in nfl
+    assert not any("nba-cle" in line for line in lines)  # no results file, no row
+    assert not any("ETH/UCY" in line or "SDD training" in line for line in lines)  # no scenes, no logs
+    assert wr.SDD_MISSED in lines  # what was tried and the next lever, where an SDD target is missed
+    _result(wr, "sdd_lrvq_kmeans", "px", {"4.8": (7.8, 12.0)}, recon=3.4)
+    assert wr.SDD_MISSED not in wr.targets_section()  # the NFL miss alone does not bring the SDD text
+
+
+def test_ethucy_rows_need_every_scene_scored_with_its_baseline(wr):
+    for i, s in enumerate(wr.ETHUCY):
+        _result(wr, f"ethucy-{s}_lrvq_kmeans", "m", {"4.8": (0.2 + 0.01 * i, 0.4)})
+        _result(wr, f"baseline_ethucy-{s}_cv-sampled", "m", {"4.8": (0.3, 0.5 if s != "zara2" else 0.42)})
+    lines = wr.targets_section()
+    assert "| 0.220/0.400 | met |" in _row(lines, "ETH/UCY five-scene")
+    worst = _row(lines, "ETH/UCY every scene")  # zara2: 0.40 against 0.42 is 4.8% below, not 10%
+    assert "worst: zara2" in worst and worst.endswith("**missed** (zara2) |")
+    (wr.RES / "baseline_ethucy-hotel_cv-sampled.json").unlink()
+    assert not any("ETH/UCY" in line for line in wr.targets_section())
+
+
+def test_sdd_budget_sums_the_chain_logs_and_the_lost_stage(wr):
+    for folder in wr.SDD_CHAIN_LOGS:
+        _log(folder, [300.0, 300.0])  # 10 CPU-min each
+    row = _row(wr.targets_section(), "SDD training")
+    total = sum(wr.SDD_CHAIN_LOST.values()) + 10 * len(wr.SDD_CHAIN_LOGS)
+    assert total <= wr.SDD_BUDGET_MIN and f"| {total:.1f} | met |" in row
+    _log("docs/logs/more/prior", [wr.SDD_BUDGET_MIN * 60.0])
+    wr.SDD_CHAIN_LOGS = (*wr.SDD_CHAIN_LOGS, "docs/logs/more/prior")
+    assert _row(wr.targets_section(), "SDD training").endswith("| **over** |")
+    (Path(wr.SDD_CHAIN_LOGS[0]) / "log.jsonl").write_text(json.dumps({"epoch": 1, "seconds": 5.0}) + "\n")
+    assert not any("SDD training" in line for line in wr.targets_section())  # a log without CPU times
