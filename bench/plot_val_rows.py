@@ -52,12 +52,12 @@ def parse_where(items: list[str]) -> dict[str, float]:
     """``["temperature=0.8"]`` -> ``{"temperature": 0.8}``."""
     out = {}
     for item in items:
-        key, sep, value = item.partition("=")
+        key, _, value = item.partition("=")
         try:
             out[key] = float(value)
         except ValueError:
-            sep = ""
-        if not sep or not key:
+            key = ""
+        if not key:
             raise SystemExit(f"--where {item!r}: give KEY=NUMBER, e.g. temperature=0.8")
     return out
 
