@@ -46,7 +46,7 @@ def test_evaluate_cv_end_to_end(fake_data, tmp_path, capsys):
     r = json.loads(out.read_text())
     assert r["k"] == 1 and r["method"] == "cv" and r["split"] == "test"
     assert r["num_agents"] == 8 and r["num_scenes"] == 4
-    assert set(r["horizons"]["4.8"]) == {"ade", "fde", "joint_ade", "joint_fde"}
+    assert set(r["horizons"]["4.8"]) == {"ade", "fde", "joint_ade", "joint_fde", "collision_rate", "truth_collision_rate"}
     text = capsys.readouterr().out
     assert "4.8 s" in text and f"{r['horizons']['4.8']['ade']:.2f}/" in text
     assert fake_data == ["test"]

@@ -163,3 +163,34 @@ def test_coupled_samples_joint_equals_per_agent_under_coherent_selection():
     mixed = torch.gather(samples, 2, idx[..., None, None].expand(-1, -1, -1, T, 2))
     wrong = compute_metrics(mixed, batch, coherent=True)["4.8"]
     assert wrong["joint_ade"] > 1.2 * wrong["ade"]
+
+
+def test_collision_rate_counts_joint_forecasts_where_two_agents_meet():
+    from lrvq.data.batch import DatasetInfo
+    from lrvq.metrics import MetricAccumulator, collision_threshold, collisions
+
+    info = DatasetInfo("ethucy:eth", 0.4, "m", 2, 4, (0.8, 1.6), 1.0)
+    assert collision_threshold(info) == 0.1
+    assert collision_threshold(DatasetInfo("sdd", 0.4, "px", 8, 12, (4.8,), 1.0)) == 2.5
+    assert collision_threshold(DatasetInfo("nfl", 0.1, "m", 8, 12, (1.2,), 1.0)) == 0.3
+    T = 4
+    a = torch.zeros(T, 2)
+    far = torch.full((T, 2), 5.0)
+    meet = far.clone()
+    meet[2] = torch.tensor([0.05, 0.0])  # 5 cm from agent 0 at step 3 only
+    # scene 0: two agents, K = 2 (sample 0 meets, sample 1 does not); scene 1: one agent
+    pred = torch.zeros(2, 2, 2, T, 2)
+    pred[0, 0, :] = a
+    pred[0, 1, 0], pred[0, 1, 1] = meet, far
+    mask = torch.tensor([[True, True], [True, False]])
+    hits, n = collisions(pred, mask, 0.1, (2, 3, 4))
+    assert n == 2 and hits.tolist() == [0, 1, 1]  # the lone agent's scene is not counted
+    truth = torch.stack([torch.stack([a, far]), torch.stack([a, a])])  # (B, A, T, 2); padding overlaps: ignored
+    acc = MetricAccumulator(info)
+    acc.update_tensors(pred, truth, mask, coherent=True)
+    out = acc.compute()
+    assert out["0.8"]["collision_rate"] == 0.0 and out["1.6"]["collision_rate"] == 0.5
+    assert out["1.6"]["truth_collision_rate"] == 0.0
+    acc = MetricAccumulator(info)
+    acc.update_tensors(pred, truth, mask, coherent=False)  # per-agent selections: no joint forecast
+    assert acc.compute()["1.6"]["collision_rate"] is None

@@ -17,6 +17,11 @@ Exactly how each number is formed:
   its agent count, and with one agent per scene ``joint_ade == ade``).
 * ``joint_fde``: the same with FDE@h (its own scene-level choice of ``k``).
 
+* ``collision_rate`` (scene-coherent forecasts only): the share of joint forecasts (scene x sample
+  ``k``, over scenes with at least two real agents) in which two agents come closer than
+  :func:`collision_threshold` at the same step within the horizon; ``truth_collision_rate`` is the
+  same for the ground truth (one "forecast" per scene), the rate a perfect forecast would have.
+
 The joint metrics are only meaningful when the K samples are **scene-coherent** (sample ``k``
 of every agent comes from one joint draw of the scene). Every entry point therefore takes a
 required ``coherent`` flag, and for incoherent predictions (e.g. per-agent k-means) the joint
@@ -89,6 +94,43 @@ def _errors(
     return out
 
 
+def collision_threshold(info: DatasetInfo) -> float:
+    """The distance below which two agents at the same step count as colliding: 0.1 m for
+    pedestrians (ETH/UCY and metre CSVs; "Joint Metrics Matter", ICCV 2023), 2.5 px for SDD
+    (0.1 m at the median 0.04 m/px of SDD's H_SDD.txt) and pixel CSVs, 0.3 m for players (NBA,
+    NFL: two centres closer than that overlap bodies)."""
+    name = info.name.lower()
+    if info.unit == "px":
+        return 2.5
+    if name.startswith(("nba", "nfl")):
+        return 0.3
+    return 0.1
+
+
+def collisions(pred: torch.Tensor, agent_mask: torch.Tensor, threshold: float, steps: tuple[int, ...]
+               ) -> tuple[torch.Tensor, int]:
+    """``(len(steps),)`` counts of joint forecasts with a collision within the first ``s`` steps
+    of each ``s`` in ``steps``, and the number of joint forecasts counted: ``pred (B, A, K, T, 2)``,
+    scenes with fewer than two real agents left out."""
+    B, A, K, T, _ = pred.shape
+    mask = agent_mask.bool()
+    many = mask.sum(1) >= 2
+    counts = torch.zeros(len(steps), dtype=torch.int64)
+    if A < 2 or not bool(many.any()):
+        return counts, 0
+    pred, mask = pred[many], mask[many]
+    pair = mask[:, :, None] & mask[:, None, :] & torch.ones(A, A, dtype=torch.bool).triu(1)  # (b, A, A)
+    closest = torch.full((pred.shape[0], K, A, A), float("inf"), dtype=pred.dtype)
+    x = pred.permute(0, 2, 3, 1, 4)  # (b, K, T, A, 2)
+    for t in range(max(steps)):
+        closest = torch.minimum(closest, torch.cdist(x[:, :, t], x[:, :, t]))
+        for i, s in enumerate(steps):
+            if s == t + 1:
+                hit = ((closest < threshold) & pair[:, None]).flatten(2).any(-1)  # (b, K)
+                counts[i] = int(hit.sum())
+    return counts, int(pred.shape[0]) * K
+
+
 def agent_errors(
     pred: torch.Tensor, truth: torch.Tensor, agent_mask: torch.Tensor, steps: int, *, coherent: bool
 ) -> dict[str, torch.Tensor | None]:
@@ -120,6 +162,9 @@ class MetricAccumulator:
 
     def reset(self) -> None:
         self.sums = {key: torch.zeros(len(METRIC_NAMES), dtype=torch.float64) for key in self.steps}
+        # joint forecasts with a collision (and the truth's), and how many were counted
+        self.collisions = {"pred": torch.zeros(len(self.steps), dtype=torch.int64),
+                           "truth": torch.zeros(len(self.steps), dtype=torch.int64), "forecasts": 0, "scenes": 0}
         self.num_agents = 0
         self.num_scenes = 0
         self.coherent = True  # stays True only while every batch was scene-coherent
@@ -141,19 +186,30 @@ class MetricAccumulator:
             zero = torch.zeros((), dtype=torch.float64)
             totals = torch.stack([zero if errs[m] is None else errs[m].double().sum() for m in METRIC_NAMES])
             self.sums[key] += totals.cpu()
+        if self.coherent:
+            steps = tuple(self.steps.values())
+            thr = collision_threshold(self.info)
+            hits, n = collisions(pred.detach().cpu(), agent_mask.cpu(), thr, steps)
+            true_hits, scenes = collisions(truth.detach().cpu()[:, :, None], agent_mask.cpu(), thr, steps)
+            self.collisions["pred"] += hits
+            self.collisions["truth"] += true_hits
+            self.collisions["forecasts"] += n
+            self.collisions["scenes"] += scenes
         self.num_agents += int(agent_mask.sum())
         self.num_scenes += int(agent_mask.any(dim=1).sum())
 
     def state_dict(self) -> dict:
         """The running sums and counts (what a resumable evaluation saves after each batch)."""
         return {"sums": dict(self.sums), "num_agents": self.num_agents, "num_scenes": self.num_scenes,
-                "coherent": self.coherent}
+                "coherent": self.coherent, "collisions": dict(self.collisions)}
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from :meth:`state_dict` of an accumulator with the same horizons."""
         self.sums = {key: state["sums"][key].to(torch.float64) for key in self.steps}
         self.num_agents, self.num_scenes = int(state["num_agents"]), int(state["num_scenes"])
         self.coherent = bool(state["coherent"])
+        # a progress file written before collisions were counted: the rates stay unknown (None)
+        self.collisions = dict(state["collisions"]) if "collisions" in state else None
 
     def compute(self) -> dict[str, dict[str, float | None]]:
         """``{horizon key: {ade, fde, joint_ade, joint_fde}}``; NaN if no agent was seen, the
@@ -165,10 +221,13 @@ class MetricAccumulator:
                 return None
             return float(total) / n if n else float("nan")
 
-        return {
-            key: {m: value(m, s[i]) for i, m in enumerate(METRIC_NAMES)}
-            for key, s in self.sums.items()
-        }
+        out = {key: {m: value(m, s[i]) for i, m in enumerate(METRIC_NAMES)} for key, s in self.sums.items()}
+        c = self.collisions
+        for i, key in enumerate(self.steps):
+            known = self.coherent and c is not None
+            out[key]["collision_rate"] = float(c["pred"][i]) / c["forecasts"] if known and c["forecasts"] else None
+            out[key]["truth_collision_rate"] = float(c["truth"][i]) / c["scenes"] if known and c["scenes"] else None
+        return out
 
 
 def compute_metrics(

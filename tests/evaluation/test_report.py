@@ -26,7 +26,7 @@ def test_results_keys_and_batching_invariance():
     assert (r1["dataset"], r1["split"], r1["method"], r1["k"]) == ("toy", "test", "cv", 1)
     assert (r1["num_scenes"], r1["num_agents"], r1["unit"]) == (5, 12, "m")
     assert list(r1["horizons"]) == ["1.0", "2.0"]
-    assert set(r1["horizons"]["2.0"]) == {"ade", "fde", "joint_ade", "joint_fde"}
+    assert set(r1["horizons"]["2.0"]) == {"ade", "fde", "joint_ade", "joint_fde", "collision_rate", "truth_collision_rate"}
     for h in r1["horizons"]:
         for m, v in r1["horizons"][h].items():
             assert v == pytest.approx(r2["horizons"][h][m])
@@ -53,7 +53,9 @@ def test_format_table_and_atomic_json(tmp_path):
     assert f"{h['ade']:.2f}/{h['fde']:.2f}" in text
     assert f"{h['joint_ade']:.2f}/{h['joint_fde']:.2f}" in text
     assert any(line.startswith("cv-sampled (K=20) joint") for line in lines)
-    assert len(lines) == 3 + 4  # title, header, rule, 2 methods x (per-agent, joint)
+    # title, header, rule, 2 methods x (per-agent, joint), then each coherent method's collision rate
+    assert len(lines) == 3 + 4 + 2
+    assert lines[-1].startswith("cv-sampled: ") and "closer than 0.1 m within 2.0 s (ground truth: " in lines[-1]
 
     path = write_json(cv, tmp_path / "sub" / "r.json")
     assert read_json(path) == json.loads(json.dumps(cv))

@@ -27,7 +27,7 @@ from lrvq.config import check_device
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.files import read_json_file, write_json_atomic
 from lrvq.evaluation.resume import EvaluationProgress, scenes_digest, weights_digest
-from lrvq.metrics import PROTOCOL, MetricAccumulator
+from lrvq.metrics import PROTOCOL, MetricAccumulator, collision_threshold
 from lrvq.sampling import INCOHERENT_REASON
 
 
@@ -171,6 +171,7 @@ def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *
         "extra": {
             "protocol": protocol_text(coherence[name], name),
             "coherent": coherence[name],
+            **({"collision_threshold": collision_threshold(info)} if coherence[name] else {}),
             "seconds": seconds,
             "batch_size": batch_size,
             "seed": seed,
@@ -222,6 +223,14 @@ def format_table(results: dict[str, Any] | Sequence[dict[str, Any]]) -> str:
     rule = "-+-".join("-" * w for w in widths)
     notes = [f"joint '-' for {r['method']}: samples not scene-coherent (per-agent selection)"
              for r in runs if not r.get("extra", {}).get("coherent", True)]
+    last = keys[-1] if keys else None
+    for r in runs:
+        h = r["horizons"].get(last, {})
+        if h.get("collision_rate") is not None:
+            truth = h.get("truth_collision_rate")
+            notes.append(f"{r['method']}: {100 * h['collision_rate']:.1f}% of joint forecasts have two agents closer "
+                         f"than {r['extra'].get('collision_threshold', '?')} {r['unit']} within {last} s"
+                         + ("" if truth is None else f" (ground truth: {100 * truth:.1f}%)"))
     return "\n".join([title, line(header), rule] + [line(r) for r in rows] + notes)
 
 
