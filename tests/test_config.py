@@ -22,7 +22,7 @@ from lrvq.config import RANGES, Config, ConfigError
     ("model.scale=0", r"model\.scale must be > 0"),
     ("model.speed_frame=-0.1", r"model\.speed_frame must be >= 0"),
     ("prior.k=500", r"prior\.k \(500\) must be <= prior\.samples"),
-    ("prior.select=best", r"prior\.select must be one of kmeans, kmeans-scene, medoid-scene, uniform, none"),
+    ("prior.select=best", r"prior\.select must be one of kmeans, kmeans-scene, medoid-scene, uniform, learned, learned-scene, none"),
     ("prior.select=none,kmeans", r"prior\.select must be one of .* without none"),
     ("train.device=gpu", r"train\.device must be cpu, cuda"),
     ("train.out_dir=5", r"train\.out_dir expects a string"),

@@ -130,7 +130,7 @@ def _two_mode_scenes(B=3, N=40, T=4, seed=0):
 def test_selection_coherence_table():
     from lrvq.sampling import SCENE_COHERENT, is_scene_coherent
 
-    assert [m for m in SCENE_COHERENT if not is_scene_coherent(m)] == ["kmeans"]
+    assert [m for m in SCENE_COHERENT if not is_scene_coherent(m)] == ["kmeans", "learned"]
     with pytest.raises(ValueError, match="unknown method"):
         is_scene_coherent("kmeans-agent")
     with pytest.raises(ValueError, match="unknown method"):

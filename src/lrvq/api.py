@@ -84,6 +84,10 @@ class Forecaster:
         self.model, self.meta, self.source = model, meta, source
         self.info: DatasetInfo = info_from_dict(meta["info"])
         self.dataset: str = meta["config"]["data"]["dataset"]  # the load_dataset spec it was trained on
+        # what predict / evaluate use when not told: the learned reducer for a checkpoint that has
+        # one, k-means otherwise; lrvq.load sets a shipped model's validated choice
+        self.default_select: str = "learned" if model.reducer is not None else "kmeans"
+        self.default_samples: int = 200
 
     def __repr__(self) -> str:
         return (f"Forecaster({self.source!r}: {self.dataset}, {self.past_len} past -> {self.future_len} "
@@ -109,8 +113,11 @@ class Forecaster:
         self.model.to(device)
         return self
 
-    def predictor(self, samples: int = 200, select: str = "kmeans", steps: int | None = None) -> ForecastPredictor:
-        """The adapter :func:`evaluate` scores (same interface as the baselines)."""
+    def predictor(self, samples: int | None = None, select: str | None = None,
+                  steps: int | None = None) -> ForecastPredictor:
+        """The adapter :func:`evaluate` scores (same interface as the baselines); ``None``: the
+        model's defaults (``default_samples``, ``default_select``)."""
+        samples, select = samples or self.default_samples, select or self.default_select
         is_scene_coherent(select)  # an unknown mode fails here, before any sampling
         return ForecastPredictor(self.model, samples, select, steps)
 
@@ -119,15 +126,17 @@ class Forecaster:
         self,
         scenes: SceneSet | SceneBatch | np.ndarray | Sequence[np.ndarray],
         k: int = 20,
-        samples: int = 200,
-        select: str = "kmeans",
+        samples: int | None = None,
+        select: str | None = None,
         steps: int | None = None,
         seed: int = 0,
         *,
         mask: np.ndarray | None = None,
         batch_size: int = 64,
     ) -> Forecast:
-        """K forecasts per agent: ``samples`` guesses reduced to ``k`` by ``select``.
+        """K forecasts per agent: ``samples`` guesses reduced to ``k`` by ``select`` (``None``: the
+        model's defaults, ``default_samples`` and ``default_select``: for a shipped model the ones
+        chosen on its validation split).
 
         ``scenes``: a SceneSet or SceneBatch; a list of per-scene pasts (A_i, Tp, 2); a padded
         array (B, A, Tp, 2) with ``mask`` (B, A) (default: the agents whose past is all
@@ -139,6 +148,7 @@ class Forecaster:
         does; its position for arrays), so a scene's forecasts do not depend on ``batch_size``
         or on the other scenes given.
         """
+        samples, select = samples or self.default_samples, select or self.default_select
         coherent = is_scene_coherent(select)
         if k < 1 or samples < 1:
             raise ValueError(f"k and samples must be positive, got k={k}, samples={samples}")
@@ -285,7 +295,12 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
         raise ValueError(f"guidance={g}: {path} has a prior trained without context dropout "
                          "(prior.context_dropout=0), so it cannot be guided; use guidance 1")
     model.guidance = g
-    return Forecaster(model, meta, str(name_or_path))
+    forecaster = Forecaster(model, meta, str(name_or_path))
+    if "select" in chosen:
+        forecaster.default_select = chosen["select"]
+    if "samples" in chosen:
+        forecaster.default_samples = chosen["samples"]
+    return forecaster
 
 
 @dataclass
@@ -372,8 +387,8 @@ def evaluate(
     model: Forecaster | str | Any,
     scenes: SceneSet,
     k: int = 20,
-    samples: int = 200,
-    select: str = "kmeans",
+    samples: int | None = None,
+    select: str | None = None,
     steps: int | None = None,
     seed: int = 0,
     *,
@@ -390,7 +405,8 @@ def evaluate(
 ) -> Results:
     """Score ``model`` on ``scenes``: per-agent and joint minADE/minFDE at every horizon.
 
-    ``model``: a :class:`Forecaster` (``samples`` guesses -> ``k`` by ``select``, ``steps``
+    ``model``: a :class:`Forecaster` (``samples`` guesses -> ``k`` by ``select``, by default the
+    model's ``default_samples`` and ``default_select``; ``steps``
     reverse steps; ``diagnostics`` adds reconstruction and prior code accuracy on the same
     scenes), a baseline name (``"cv"``: one constant-velocity future, so k is 1;
     ``"cv-sampled"``: k perturbed ones, its noise fitted on ``fit``, by default the ``fit``
@@ -409,6 +425,7 @@ def evaluate(
     extra = dict(extra or {})
     if isinstance(model, Forecaster):
         _check_scenes(model, scenes, allow_other_dataset)
+        samples, select = samples or model.default_samples, select or model.default_select
         predictor = model.predictor(samples, select, steps)
         method = f"lrvq {samples}->{k} {select}" if select != "none" else f"lrvq N=K={k}"
         record = evaluate_predictor(
@@ -451,7 +468,7 @@ def evaluate_selections(
     model: Forecaster,
     scenes: SceneSet,
     k: int = 20,
-    samples: int = 200,
+    samples: int | None = None,
     selects: Sequence[str] = ("kmeans", "kmeans-scene", "uniform"),
     steps: int | None = None,
     seed: int = 0,
@@ -479,6 +496,7 @@ def evaluate_selections(
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
     _check_scenes(model, scenes, allow_other_dataset)
+    samples = samples or model.default_samples
     selects = parse_selects(selects)
     predictor = ForecastPredictor(model.model, samples, selects, steps)
     records = evaluate_modes(

@@ -138,7 +138,8 @@ def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Conf
     """Tensors, metadata and config of a checkpoint of ``stage``, with a fresh VQ-VAE of its
     architecture (the weights are loaded by the caller, into whatever holds the VQ-VAE)."""
     tensors, meta = read_checkpoint(path)
-    if meta.get("stage") != stage:
+    # a stage-3 file (the reducer trained on a forecaster) is a whole forecaster too
+    if meta.get("stage") != stage and not (stage == "prior" and meta.get("stage") == "reducer"):
         label = {"vqvae": "stage-1 (vqvae)", "prior": "stage-2 (prior)"}[stage]
         raise ValueError(f"{path}: not a {label} checkpoint (stage={meta.get('stage')!r})")
     cfg = Config.from_dict(meta["config"])
@@ -173,7 +174,8 @@ def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[s
     tensors, meta = read_checkpoint(path)
     stage = meta.get("stage")
     prefix = {("vqvae", "vqvae"): "model.", ("vqvae", "prior"): "model.vqvae.",
-              ("denoiser", "prior"): "model.denoiser."}.get((part, stage))
+              ("denoiser", "prior"): "model.denoiser.",
+              ("vqvae", "reducer"): "model.vqvae.", ("denoiser", "reducer"): "model.denoiser."}.get((part, stage))
     if prefix is None:
         wanted = "a stage-1 (vqvae) or stage-2 (prior) checkpoint" if part == "vqvae" else "a stage-2 (prior) checkpoint"
         raise ValueError(f"{path}: not {wanted} (stage={stage!r}), so it has no {part} weights to start from")
@@ -197,9 +199,12 @@ def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, 
 
 
 def load_forecaster(path: str | Path, device: str = "cpu") -> tuple[LRVQ, dict[str, Any]]:
-    """A trained forecaster (VQ-VAE + prior) from a stage-2 checkpoint, in eval mode."""
+    """A trained forecaster (VQ-VAE + prior, and the reducer of a stage-3 file) from a checkpoint,
+    in eval mode."""
     check_device(device, "device")
     tensors, meta, cfg, vqvae = read_stage(path, "prior")
     model = LRVQ(vqvae, cfg.prior, meta["lambda_xi"])
+    if any(k.startswith("model.reducer.") for k in tensors):  # trained by `lrvq train reducer`
+        model.attach_reducer(cfg.reducer)
     load_model_weights(model, tensors, path)
     return model.to(device).eval(), meta

@@ -209,11 +209,13 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
                    help="stage-1 report: reconstruction ADE/FDE and codebook use")
     p.add_argument("--k", type=_positive_int, default=20,
                    help="predictions per agent (default: 20; cv always uses 1)")
-    p.add_argument("--samples", type=_positive_int, default=200,
-                   help="guesses N per agent before selection (default: 200)")
-    p.add_argument("--select", default="kmeans", type=_selects,
-                   help="N -> K, one or several comma-separated (scored from one draw): kmeans (per "
-                        "agent; joint metrics null), kmeans-scene, medoid-scene, uniform; or none (N = K)")
+    p.add_argument("--samples", type=_positive_int, default=None,
+                   help="guesses N per agent before selection (default: the model's, 200 unless validation chose fewer)")
+    p.add_argument("--select", default=None, type=_selects,
+                   help="N -> K, one or several comma-separated (scored from one draw): kmeans (per agent, the "
+                        "paper's; joint metrics null), kmeans-scene, medoid-scene, uniform, learned (the trained "
+                        "reducer, per agent), learned-scene (scene-coherent); or none (N = K). Default: the "
+                        "model's (learned where validation chose it, else kmeans)")
     p.add_argument("--steps", type=_positive_int, default=None,
                    help="reverse diffusion steps (default: the checkpoint's prior.sample_steps; "
                         "at most Psi, fewer skip steps)")
@@ -297,7 +299,7 @@ def _evaluate_baseline(args: argparse.Namespace):
 
 def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: str = "test",
                        data_dir: str | None = None, val_fraction: float = 0.1, split_seed: int = 0,
-                       reconstruct: bool = False, k: int = 20, samples: int = 200, select: str = "kmeans",
+                       reconstruct: bool = False, k: int = 20, samples: int | None = None, select: str | None = None,
                        steps: int | None = None, sampler: dict | None = None, limit: int | None = None, seed: int = 0, batch_size: int | None = None,
                        device: str = "cpu", progress: bool = True,
                        allow_other_dataset: bool = False, resume: str | None = None):
@@ -319,6 +321,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
     forecaster = lrvq.load(checkpoint, device, **(sampler or {}))
+    select, samples = select or forecaster.default_select, samples or forecaster.default_samples
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,
@@ -426,10 +429,12 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
     return summary
 
 
-@command("train", "train stage 1 (vqvae) or stage 2 (prior); resumable, torchrun-ready")
+@command("train", "train stage 1 (vqvae), stage 2 (prior) or the learned reducer; resumable")
 def _build_train(p: argparse.ArgumentParser) -> None:
-    p.add_argument("stage", choices=("vqvae", "prior"))
+    p.add_argument("stage", choices=("vqvae", "prior", "reducer"))
     p.add_argument("--vqvae", help="stage-1 checkpoint to build the prior on (stage prior)")
+    p.add_argument("--model", help="forecaster (stage-2 checkpoint, run folder or shipped name) to train the "
+                                   "reducer on (stage reducer); its data settings are used")
     p.add_argument("--out", help="run folder (default: <train.out_dir>/<stage>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init", metavar="CKPT",
@@ -447,6 +452,11 @@ def _run_train(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     out = Path(args.out or Path(cfg.train.out_dir) / args.stage)
+    if args.stage == "reducer":
+        if not args.model:
+            raise UsageError("train reducer needs --model CKPT (a trained forecaster or shipped name)")
+        _run_reducer(cfg, args.model, out, args.resume, not args.no_progress)
+        return 0
     info = dataset_info(cfg.data.dataset)
     # the stage is built (and a prior's VQ-VAE checked against the dataset) before the data
     # is read, so a mismatch is reported at once and without needing the data
@@ -466,7 +476,21 @@ def _run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-@command("fit", "stage 1, stage 2 and the test evaluation in one go; rerun to resume")
+def _run_reducer(cfg, model: str, out, resume: bool, progress: bool) -> dict:
+    """Stage 3 on ``model``: draw (or reuse) its guesses in ``out/guesses``, then train."""
+    from lrvq.training.reducer_stage import ReducerStage
+
+    from pathlib import Path
+
+    if (Path(out) / "last.safetensors").exists() and not resume:
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    stage = ReducerStage(cfg, model)
+    fit, val = stage.datasets()
+    fit, val = stage.prepare(fit, val, out)
+    return _run_stage(stage, fit, val, out, resume, progress)
+
+
+@command("fit", "stage 1, stage 2 (and the reducer) and the test evaluation in one go; rerun to resume")
 def _build_fit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="run folder (default: train.out_dir of the config)")
     p.add_argument("--eval-limit", type=_positive_int, default=None, help="evaluate only the first N test scenes")
@@ -529,9 +553,10 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input", "-i", required=True, help="tracks CSV")
     p.add_argument("--output", "-o", required=True, help="forecasts CSV (one row per agent, sample, step)")
     p.add_argument("--k", type=_positive_int, default=20)
-    p.add_argument("--samples", type=_positive_int, default=200)
-    p.add_argument("--select", default="kmeans", type=_select,
-                   help="N -> K: kmeans (per agent), kmeans-scene, medoid-scene, uniform, none (N = K); "
+    p.add_argument("--samples", type=_positive_int, default=None, help="guesses N per agent (default: the model's)")
+    p.add_argument("--select", default=None, type=_select,
+                   help="N -> K: kmeans (per agent), kmeans-scene, medoid-scene, uniform, learned, learned-scene, "
+                        "none (N = K); default: the model's (learned where validation chose it, else kmeans); "
                         "the output's coherent column says whether rows with one sample index form one scene future")
     p.add_argument("--steps", type=_positive_int, default=None, help="reverse diffusion steps")
     _add_sampler_flags(p)
@@ -550,8 +575,10 @@ def _run_predict(args: argparse.Namespace) -> int:
 
     check_output(args.output, inputs=[args.input])
 
-    model = lrvq.load(args.checkpoint, **_sampler_overrides(args)).model
-    table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
+    forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
+    model = forecaster.model
+    table = forecast_csv(model, args.input, args.output, args.k, args.samples or forecaster.default_samples,
+                         args.select or forecaster.default_select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
     skipped = len(table.attrs.get("skipped", ()))
@@ -573,8 +600,8 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
                    help="with --log: the logs are one training continued (a run, then its restarts with --init, "
                         "in order); each log's epochs are counted on from the end of the one before")
     p.add_argument("--k", type=_positive_int, default=20)
-    p.add_argument("--samples", type=_positive_int, default=200)
-    p.add_argument("--select", default="kmeans", type=_select)
+    p.add_argument("--samples", type=_positive_int, default=None, help="guesses N per agent (default: the model's)")
+    p.add_argument("--select", default=None, type=_select, help="N -> K (default: the model's)")
     p.add_argument("--steps", type=_positive_int, default=None)
     _add_sampler_flags(p)
     p.add_argument("--seed", type=int, default=0)

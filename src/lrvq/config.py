@@ -1,6 +1,6 @@
 """One config type shared by every command: YAML files plus ``key=value`` overrides.
 
-A config has four sections (``data``, ``model``, ``train``, ``prior``) and every field has a
+A config has five sections (``data``, ``model``, ``train``, ``prior``, ``reducer``) and every field has a
 default, so a YAML file only lists what differs. Overrides use dotted keys, e.g.
 ``lrvq train vqvae --config configs/sdd.yaml train.epochs=5 model.codebook=static``.
 """
@@ -124,11 +124,38 @@ class PriorConfig:
 
 
 @dataclass
+class ReducerConfig:
+    """Stage 3, the learned N -> K reducer (lrvq.models.reducer; ``lrvq train reducer``)."""
+
+    design: str = "refine"  # refine (k-means centroids + learned residuals) | attend (K queries over the guesses) | context (no guesses)
+    scene: bool = True  # also learn the scene-coherent reduction (select learned-scene; design refine only)
+    k: int = 20  # K forecasts
+    samples: int = 200  # N guesses per agent drawn for training and validation
+    min_samples: int = 20  # each training batch reduces a random N' in [min_samples, samples] of them
+    d_model: int = 64
+    heads: int = 4
+    mlp_dim: int = 128
+    layers: int = 2
+    epochs: int = 30
+    batch_size: int = 64  # scenes per batch
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    relax: float = 0.05  # weight of the mean over all K in the relaxed winner-takes-all loss
+    fde_weight: float = 1.0  # each forecast's error: ADE + fde_weight * FDE
+    scene_weight: float = 1.0  # weight of the joint (scene-level) loss beside the per-agent one
+    max_fit_agents: int = 6000  # guesses are drawn for at most this many training agents (whole scenes, seeded)
+    max_val_agents: int = 2000  # ... and validation agents
+    val_every: int = 2
+    fit_temperature: float = 0.0  # sampling temperature of the training guesses (0: the forecaster's own)
+
+
+@dataclass
 class Config:
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
+    reducer: ReducerConfig = field(default_factory=ReducerConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -228,6 +255,15 @@ class Config:
         for key, rng in (("train.scale_range", self.train.scale_range), ("prior.scale_range", self.prior.scale_range)):
             if len(rng) != 2 or rng[0] > rng[1]:
                 raise ConfigError(f"config key {key} must be two numbers [low, high] with low <= high, got {rng!r}")
+        r = self.reducer
+        if r.d_model % r.heads:
+            raise ConfigError(f"config key reducer.d_model ({r.d_model}) must be a multiple of reducer.heads ({r.heads})")
+        if not r.min_samples <= r.samples or r.k > r.min_samples:
+            raise ConfigError(f"config keys reducer.k <= reducer.min_samples <= reducer.samples must hold, got "
+                              f"{r.k}, {r.min_samples}, {r.samples}")
+        if r.scene and r.design != "refine":
+            raise ConfigError(f"config key reducer.scene=true needs reducer.design=refine (the joint reduction refines "
+                              f"scene k-means centroids), got design {r.design!r}; set reducer.scene=false")
         if self.prior.select != "none" and self.prior.k > self.prior.samples:
             raise ConfigError(f"config key prior.k ({self.prior.k}) must be <= prior.samples "
                               f"({self.prior.samples}) unless prior.select is none")
@@ -310,7 +346,7 @@ def _one_of(*names: str) -> tuple:
 
 
 # the selection methods of lrvq.sampling.SCENE_COHERENT (kept here as names: config stays torch-free)
-_SELECT_NAMES = ("kmeans", "kmeans-scene", "medoid-scene", "uniform", "none")
+_SELECT_NAMES = ("kmeans", "kmeans-scene", "medoid-scene", "uniform", "learned", "learned-scene", "none")
 
 
 def _valid_selects(v: str) -> bool:
@@ -355,6 +391,13 @@ RANGES: dict[str, tuple] = {
     "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _SELECTS,
     "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
     "prior.warmup": _FRACTION, "prior.ema": _FRACTION,
+    "reducer.design": _one_of("refine", "attend", "context"), "reducer.k": _at_least(1),
+    "reducer.samples": _at_least(1), "reducer.min_samples": _at_least(1), "reducer.d_model": _at_least(1),
+    "reducer.heads": _at_least(1), "reducer.mlp_dim": _at_least(1), "reducer.layers": _at_least(1),
+    "reducer.epochs": _at_least(1), "reducer.batch_size": _at_least(1), "reducer.lr": _POSITIVE,
+    "reducer.weight_decay": _at_least(0), "reducer.relax": _FRACTION, "reducer.fde_weight": _at_least(0),
+    "reducer.scene_weight": _at_least(0), "reducer.max_fit_agents": _at_least(1),
+    "reducer.max_val_agents": _at_least(1), "reducer.val_every": _at_least(1), "reducer.fit_temperature": _at_least(0),
 }
 
 

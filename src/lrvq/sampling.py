@@ -167,8 +167,12 @@ SCENE_COHERENT: dict[str, bool] = {
     "kmeans-scene": True,  # the scene's N joint samples clustered as whole-scene vectors
     "medoid-scene": True,  # the real joint sample nearest each kmeans-scene centroid
     "uniform": True,       # one index set per scene, shared by its agents
+    "learned": False,      # the trained reducer per agent (lrvq.models.reducer; LRVQ.reduce_learned)
+    "learned-scene": True,  # the trained reducer refining kmeans-scene's joint centroids
     "none": True,          # N = K raw joint samples
 }
+
+LEARNED = ("learned", "learned-scene")  # the reductions a trained reducer makes (not this module's)
 
 INCOHERENT_REASON = (
     "joint_ade/joint_fde are null for per-agent selection ({method}): sample k of two agents "
@@ -287,6 +291,8 @@ def select(
     if samples.dim() != 5:
         raise ValueError(f"samples must be (B, A, N, T, 2), got {tuple(samples.shape)}")
     is_scene_coherent(method)  # unknown methods fail here, before any work
+    if method in LEARNED:
+        raise ValueError(f"select {method!r} needs the model's trained reducer: use LRVQ.forecast_modes")
     B, A, N, T, D = samples.shape
     if method == "none":
         if N != k:

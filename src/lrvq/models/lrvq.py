@@ -59,6 +59,56 @@ class LRVQ(nn.Module):
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
+        # the trained N -> K reducer (stage 3, lrvq.models.reducer), or None; set by attach_reducer
+        self.reducer: nn.Module | None = None
+        self.reducer_scene = False  # whether it was also trained for the joint reduction (learned-scene)
+
+    def attach_reducer(self, cfg) -> nn.Module:
+        """Give this forecaster a fresh reducer of ``cfg`` (a ``ReducerConfig``); its weights then
+        travel in the forecaster's checkpoint under ``model.reducer.*``."""
+        from lrvq.models.reducer import Reducer
+
+        vq = self.vqvae
+        self.reducer = Reducer(cfg, vq.past_len, vq.future_len, 2 * vq.cfg.d_model, vq.scale)
+        self.reducer_scene = bool(cfg.scene)
+        return self.reducer
+
+    def reducer_context(self, past: Tensor, agent_mask: Tensor) -> Tensor:
+        """What the reducer knows of each agent's scene: the frozen VQ-VAE's context encoding at
+        the last observed step and averaged over the past, ``(B, A, 2 d)``."""
+        h = self.vqvae.encode_context(past, agent_mask)
+        return torch.cat([h[:, :, -1], h.mean(2)], -1)
+
+    def reduce_learned(self, guesses: Tensor, past: Tensor, agent_mask: Tensor, k: int, scene: bool = False,
+                       generator=None, context: Tensor | None = None) -> Tensor:
+        """K forecasts ``(B, A, K, T, 2)`` from guesses ``(B, A, N, T, 2)`` by the trained reducer:
+        per agent (``learned``; a ``refine`` reducer starts from the per-agent k-means centroids,
+        clustered as ``kmeans`` is) or, with ``scene``, refining the scene-level k-means centroids
+        (``learned-scene``, scene-coherent). ``generator`` seeds those k-means."""
+        from lrvq.sampling import scene_kmeans
+        from lrvq.sampling import select as reduce_samples
+
+        red = self.reducer
+        if red is None:
+            raise ValueError("this forecaster has no trained reducer (select learned / learned-scene): "
+                             "train one with `lrvq train reducer --model <forecaster>`, or use kmeans")
+        if scene and not self.reducer_scene:
+            raise ValueError("this forecaster's reducer was trained per agent only (reducer.scene=false), "
+                             "so it has no learned-scene reduction; use learned or kmeans-scene")
+        if not red.uses_centroids and not scene and k != red.k:
+            raise ValueError(f"this reducer (design {red.design}) makes K={red.k} forecasts, got k={k}")
+        if scene:
+            cent = scene_kmeans(guesses, k, agent_mask, generator)[0]
+        elif red.uses_centroids:
+            cent = reduce_samples(guesses, k, "kmeans", generator=generator, time_weight=self.kmeans_time_weight,
+                                  restarts=self.kmeans_restarts)
+        else:
+            cent = None
+        layout = AgentLayout(agent_mask)
+        ctx = self.reducer_context(past, layout) if context is None else context
+        out = red(layout.pack(guesses), layout.pack(past), layout.pack(ctx),
+                  None if cent is None else layout.pack(cent), scene=scene)
+        return layout.unpack(out)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -235,10 +285,13 @@ class LRVQ(nn.Module):
         sampling, so a method gives the same forecasts alone as beside others. ``none``
         (N = K, no reduction) is its own draw and cannot be combined with others.
         """
-        from lrvq.sampling import is_scene_coherent
+        from lrvq.sampling import LEARNED, is_scene_coherent
         from lrvq.sampling import select as reduce_samples
 
         selects = tuple(dict.fromkeys(selects))
+        learned = [m for m in selects if m in LEARNED]
+        if learned and self.reducer is None:
+            self.reduce_learned(None, None, None, k)  # the error that says how to get a reducer
         for method in selects:
             is_scene_coherent(method)  # unknown names fail before any sampling
         if "none" in selects and len(selects) > 1:
@@ -260,11 +313,18 @@ class LRVQ(nn.Module):
             if selects == ("none",):
                 return idx, a, {"none": guesses}
             streams = selection_streams(gen, past.device)
-            return idx, a, {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask,
-                                              time_weight=self.kmeans_time_weight if m == "kmeans" else 0.0,
-                                              restarts=self.kmeans_restarts if m == "kmeans" else 1)
-                            for m in selects}
+            preds = {m: reduce_samples(guesses, k, m, generator=streams(m, mask), agent_mask=mask,
+                                       time_weight=self.kmeans_time_weight if m == "kmeans" else 0.0,
+                                       restarts=self.kmeans_restarts if m == "kmeans" else 1)
+                     for m in selects if m not in LEARNED}
+            if learned:  # the reducer works in the data's own frame: the speed cap's shrinking undone
+                g, p = stretch_back(guesses, idx), original_past[idx, :a]
+                ctx = self.reducer_context(p, mask)
+                for m in learned:
+                    preds[m] = self.reduce_learned(g, p, mask, k, m == "learned-scene", streams(m, mask), ctx)
+            return idx, a, preds
 
+        original_past = past
         past, stretch_back = shrink_fast_scenes(past, agent_mask, self.speed_cap)
         groups = scene_chunks(agent_mask, n, budget)
         # groups with their own per-scene generators share nothing: run them side by side on
@@ -273,7 +333,9 @@ class LRVQ(nn.Module):
         for idx, a, preds in map_on_threads(forecast_group, groups, None if parallel else 1):
             mask = agent_mask[idx, :a, None, None, None]
             for method, pred in preds.items():
-                outs[method][idx, :a] = torch.where(mask, stretch_back(pred, idx), torch.zeros((), dtype=pred.dtype))
+                if method not in LEARNED:  # those are in the data's own frame already
+                    pred = stretch_back(pred, idx)
+                outs[method][idx, :a] = torch.where(mask, pred, torch.zeros((), dtype=pred.dtype))
         if not all(bool(torch.isfinite(out).all()) for out in outs.values()):
             raise ValueError("the forecasts hold NaN or infinite values (the input past has non-finite "
                              "or extreme coordinates, or the weights are damaged); nothing was written")
@@ -318,7 +380,8 @@ def selection_streams(generator: torch.Generator | SceneRNG | None, device: torc
         def streams(method: str, mask: Tensor):
             rng = SceneRNG([torch.Generator(device=g.device).manual_seed(s)
                             for g, s in zip(generator.generators, seeds)])
-            return rng.rows_of(mask) if method == "kmeans" else rng.rows([1] * len(seeds))
+            # per-agent k-means (and the learned reducer's, which starts from it) draws per agent
+            return rng.rows_of(mask) if method in ("kmeans", "learned") else rng.rows([1] * len(seeds))
 
         return streams
     seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=device))

@@ -1,6 +1,7 @@
-"""One training loop for both stages: seeds, batching, checkpoints, resume, DDP, logs.
+"""One training loop for every stage: seeds, batching, checkpoints, resume, DDP, logs.
 
-A *stage* (``VQVAEStage`` for stage 1, ``PriorStage`` for stage 2) says what is trained and
+A *stage* (``VQVAEStage`` for stage 1, ``PriorStage`` for stage 2, ``ReducerStage`` for the
+learned reducer) says what is trained and
 how it is scored; this loop does the rest:
 
 - batches of scenes with similar agent counts (``bucketed_order``), randomly rotated;
@@ -154,9 +155,11 @@ class Distributed:
 SAFE_TO_CHANGE = frozenset({
     "train.epochs", "prior.epochs", "train.val_every", "prior.val_every", "train.threads", "train.device",
     "train.out_dir", "data.data_dir", "prior.samples", "prior.k", "prior.select", "prior.sample_steps",
+    "reducer.epochs", "reducer.val_every",
 })
 # The config sections that decide what a stage trains (stage 1 ignores the prior section).
-STAGE_SECTIONS = {"vqvae": ("data", "model", "train"), "prior": ("data", "model", "train", "prior")}
+STAGE_SECTIONS = {"vqvae": ("data", "model", "train"), "prior": ("data", "model", "train", "prior"),
+                  "reducer": ("data", "model", "prior", "reducer")}
 
 
 def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:

@@ -19,7 +19,8 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     ``"kmeans_time_weight"`` (per-agent k-means time weight; absent means 0, the paper's k-means)
     and ``"kmeans_restarts"`` (per-agent k-means runs, the lowest inertia kept; absent means 1)
     and ``"speed_cap"`` (scenes faster than this are forecast shrunk to it, LRVQ.speed_cap; absent: none)
-    and ``"guidance"`` (classifier-free guidance scale, LRVQ.guidance; absent means 1, the plain prior).
+    and ``"guidance"`` (classifier-free guidance scale, LRVQ.guidance; absent means 1, the plain prior)
+    and ``"select"`` / ``"samples"`` (the default reduction and number of guesses; absent: kmeans, 200).
     Empty for any other checkpoint, which keeps its config's ``prior.sample_steps``, T = 1 and plain k-means."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
@@ -34,6 +35,10 @@ def validated_sampling(checkpoint: str | Path) -> dict:
             out[key] = float(entry[key])
     if "kmeans_restarts" in entry:
         out["kmeans_restarts"] = int(entry["kmeans_restarts"])
+    if "select" in entry:  # the default N -> K reduction (e.g. learned) and its N, chosen on validation
+        out["select"] = str(entry["select"])
+    if "samples" in entry:
+        out["samples"] = int(entry["samples"])
     return out
 
 
@@ -81,8 +86,12 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     have = meta.get("stage")
     stage1_init = {k[len("vqvae_"):]: meta[k] for k in ("vqvae_init", "vqvae_init_sha256") if k in meta}
     meta = {k: v for k, v in meta.items() if k not in ("optimizer", "rng")}
-    if stage is not None and stage != have:
-        if (stage, have) != ("vqvae", "prior"):
+    if stage == "prior" and have == "reducer":  # a forecaster without its trained reducer
+        model = {k: v for k, v in model.items() if not k.startswith("model.reducer.")}
+        meta = {k: v for k, v in meta.items() if k not in ("train_state", "forecaster", "forecaster_sha256")}
+        meta["stage"] = "prior"
+    elif stage is not None and stage != have:
+        if (stage, have) not in (("vqvae", "prior"), ("vqvae", "reducer")):
             raise ValueError(f"{source}: a stage-{have!r} checkpoint holds no {stage} stage to export")
         model = part_weights(model, "model.vqvae.")
         # the stage 1's own start (if any) becomes the extract's start; the prior's is not its own
@@ -92,8 +101,8 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     # float32 means float32 even from a float16 file (the values are exact either way)
     model = {k: (v.half() if half else v.float()) if v.is_floating_point() else v for k, v in model.items()}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
-    if stage == "vqvae" and have == "prior":
-        meta["exported"]["stage_of"] = "prior"  # stage 1 taken out of a forecaster file
+    if stage == "vqvae" and have in ("prior", "reducer"):
+        meta["exported"]["stage_of"] = have  # stage 1 taken out of a forecaster file
     target = Path(target)
     write_tensors(target, model, meta, inputs=(source_path,))
     return target
