@@ -489,3 +489,48 @@ def test_fit_no_test_trains_both_stages_and_writes_no_results(env, capsys):
     assert (out / "vqvae" / "best.safetensors").is_file() and (out / "prior" / "best.safetensors").is_file()
     assert not list(out.glob("results*.json"))
     assert "no test evaluation" in capsys.readouterr().out
+
+
+REDUCER = ["reducer.samples=8", "reducer.min_samples=4", "reducer.k=3", "reducer.d_model=8", "reducer.heads=2",
+           "reducer.mlp_dim=8", "reducer.layers=1", "reducer.epochs=2", "reducer.val_every=1", "train.threads=1"]
+
+
+def test_train_reducer_then_select_learned(runs, capsys):
+    """Stage 3 on the CLI's forecaster: its file evaluates with --select learned (its default) and
+    learned-scene beside k-means from one draw; a second run without --resume is refused."""
+    root, csv = runs
+    out = root / "reducer"
+    assert _main("train", "reducer", "--model", root / "prior", "--out", out, "--no-progress", *REDUCER) == 0
+    assert "best of 8 guesses" in capsys.readouterr().out
+    assert _main("train", "reducer", "--model", root / "prior", "--out", out, "--no-progress", *REDUCER) == 2
+    assert "--resume" in capsys.readouterr().err
+    res = root / "learned_{select}.json"
+    assert _main("evaluate", "--checkpoint", out, "--k", 3, "--samples", 8, "--steps", 2, "--limit", 2,
+                 "--select", "kmeans,learned,learned-scene", "--output", res, "--no-progress") == 0
+    rows = {m: json.loads((root / f"learned_{m}.json").read_text()) for m in ("kmeans", "learned", "learned-scene")}
+    h = max(rows["learned"]["horizons"], key=float)
+    assert rows["learned"]["horizons"][h]["joint_ade"] is None  # per agent
+    assert rows["learned-scene"]["horizons"][h]["joint_ade"] is not None
+    assert rows["learned-scene"]["horizons"][h]["collision_rate"] is not None
+    assert rows["learned"]["horizons"][h]["ade"] != rows["kmeans"]["horizons"][h]["ade"]
+    assert _main("evaluate", "--checkpoint", out, "--k", 3, "--samples", 8, "--steps", 2, "--limit", 2,
+                 "--output", root / "default.json", "--no-progress") == 0
+    default = json.loads((root / "default.json").read_text())
+    assert default["extra"]["params"]["select"] == "learned"  # a reducer file's default
+    assert default["horizons"] == rows["learned"]["horizons"]  # the same draw and reduction
+    # a forecaster without a reducer says how to get one
+    assert _main("evaluate", "--checkpoint", root / "prior", "--k", 3, "--samples", 8, "--steps", 2, "--limit", 1,
+                 "--select", "learned", "--no-progress") == 2
+    assert "lrvq train reducer" in capsys.readouterr().err
+
+
+def test_fit_trains_the_reducer_when_the_config_has_one(env, capsys):
+    root, csv = env
+    out = root / "fit-reducer"
+    assert _main("fit", "--out", out, f"data.dataset=csv:{csv}", *TINY, *REDUCER, "prior.samples=8", "prior.k=3",
+                 "--eval-limit", 2, "--steps", 2, "--no-progress") == 0
+    assert (out / "reducer" / "best.safetensors").is_file()
+    first = json.loads((out / "results.json").read_text())
+    assert first["extra"]["params"]["select"] == "kmeans"  # the paper's protocol stays the first row
+    assert json.loads((out / "results_learned.json").read_text())["extra"]["params"]["select"] == "learned"
+    assert (out / "results_learned-scene.json").is_file()

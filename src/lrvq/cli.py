@@ -476,6 +476,21 @@ def _run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _has_reducer_section(args: argparse.Namespace) -> bool:
+    """Whether ``lrvq fit`` trains stage 3: its config file has a ``reducer`` section or an
+    override sets a ``reducer.`` key."""
+    import yaml
+
+    if any(o.strip().startswith("reducer.") for o in args.overrides):
+        return True
+    if not args.config:
+        return False
+    from pathlib import Path
+
+    data = yaml.safe_load(Path(args.config).read_text())
+    return isinstance(data, dict) and "reducer" in data
+
+
 def _run_reducer(cfg, model: str, out, resume: bool, progress: bool) -> dict:
     """Stage 3 on ``model``: draw (or reuse) its guesses in ``out/guesses``, then train."""
     from lrvq.training.reducer_stage import ReducerStage
@@ -523,14 +538,20 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
 
     s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
     s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
-    if args.no_test:
-        print(f"trained; no test evaluation (--no-test): the forecaster is {s2['best_path']}")
-        return 0
     p = cfg.prior
+    final, select = s2["best_path"], p.select
+    if _has_reducer_section(args):  # stage 3: the learned reducer, scored beside the config's selections
+        final = _run_reducer(cfg, s2["best_path"], out / "reducer", True, progress)["best_path"]
+        learned = ["learned"] + (["learned-scene"] if cfg.reducer.scene else [])
+        if select != "none":
+            select = ",".join(dict.fromkeys(select.split(",") + learned))
+    if args.no_test:
+        print(f"trained; no test evaluation (--no-test): the forecaster is {final}")
+        return 0
     results = checkpoint_results(
-        s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
+        final, dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
         val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, k=p.k, samples=p.samples,
-        select=p.select, steps=args.steps or min(p.sample_steps, p.steps), limit=args.eval_limit, seed=cfg.train.seed,
+        select=select, steps=args.steps or min(p.sample_steps, p.steps), limit=args.eval_limit, seed=cfg.train.seed,
         device=cfg.train.device, progress=progress,
     )
     # prior.select may name several selections of one draw: the first goes to results.json,
