@@ -471,4 +471,6 @@ class ForecastPredictor:
             params["kmeans_restarts"] = self.model.kmeans_restarts
         if self.model.speed_cap is not None:
             params["speed_cap"] = self.model.speed_cap
+        if select in ("learned", "learned-scene"):  # which trained reducer made them
+            params["reducer"] = self.model.reducer.design
         return params
