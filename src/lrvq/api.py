@@ -418,7 +418,7 @@ def evaluate(
         )
         if diagnostics:
             record["extra"].update(model_report.diagnostics(
-                model.model, scenes, record["extra"]["seconds"], record["num_agents"]))
+                model.model, scenes, record["extra"]["seconds"], record["num_agents"], progress=progress))
         return Results.from_dict(record)
     if isinstance(model, str):
         if model not in BASELINES:
@@ -489,7 +489,7 @@ def evaluate_selections(
     report = None
     if diagnostics:
         report = model_report.diagnostics(model.model, scenes, records[0]["extra"]["seconds"],
-                                          records[0]["num_agents"])
+                                          records[0]["num_agents"], progress=progress)
         if len(selects) > 1:
             report["summary"] += f" ({len(selects)} selections of one draw)"
     for select, record in zip(selects, records):

@@ -269,6 +269,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         print(runs[0].summary)
     if args.output:
         modes = [r.extra.get("params", {}).get("select", "") for r in runs]
+        _say(f"writing {args.output}", not args.no_progress)
         for r, path in zip(runs, output_paths(args.output, modes)):
             print(f"results written to {r.to_json(path)}")
     if args.progress_file:
@@ -276,6 +277,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
         Path(args.progress_file).unlink(missing_ok=True)  # the results are out: the sums are spent
     return 0
+
+
+def _say(message: str, progress: bool = True) -> None:
+    """One status line on stderr (``lrvq: ...``) for a step that has no bar of its own, so that no
+    step of a long command is silent; ``progress=False`` (``--no-progress``) keeps stderr quiet."""
+    if progress:
+        print(f"lrvq: {message} ...", file=sys.stderr, flush=True)
 
 
 def _evaluate_baseline(args: argparse.Namespace):
@@ -314,11 +322,16 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
 
     path = resolve_checkpoint(checkpoint)
     _, meta = read_checkpoint(path)
+    _say(f"reading the {split} split of {dataset or meta['config']['data']['dataset']}", progress)
     dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit,
                                  allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
-        return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device))
+        return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device,
+                                                            progress=progress))
     forecaster = lrvq.load(checkpoint, device, **(sampler or {}))
+    _say(f"{len(scenes)} scenes, {scenes.num_agents} agents; sampling {samples if select != 'none' else k} "
+         f"futures per scene ({forecaster.model.sample_steps if steps is None else steps} reverse steps), then "
+         f"{select} -> {k}, then the reconstruction report and the prior's code accuracy", progress)
     if "," in select:  # several selections: one draw of N guesses, one Results each
         return lrvq.evaluate_selections(forecaster, scenes, k, samples, select.split(","), steps, seed,
                                         batch_size=batch_size, progress=progress, diagnostics=True,

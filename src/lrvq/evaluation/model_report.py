@@ -51,25 +51,27 @@ def load_split(
 
 
 def reconstruction_report(path: str | Path, meta: dict[str, Any], scenes: SceneSet, dataset: str,
-                          checkpoint: str, device: str = "cpu") -> dict[str, Any]:
+                          checkpoint: str, device: str = "cpu", progress: bool = False) -> dict[str, Any]:
     """Stage-1 report of the VQ-VAE in ``path`` (either stage) on ``scenes``."""
     path = Path(path)
     if meta.get("stage") == "vqvae":
         model = load_vqvae(path, device)[0]
     else:
         model = load_forecaster(path, device)[0].vqvae
-    metrics = reconstruction_metrics(model, scenes, meta.get("lambda_xi", 1.0))
+    metrics = reconstruction_metrics(model, scenes, meta.get("lambda_xi", 1.0), progress=progress)
     return {"dataset": dataset, "split": scenes.split, "method": f"reconstruction ({path.name})",
             "num_scenes": len(scenes), "num_agents": metrics.pop("num_agents"), "unit": scenes.info.unit,
             "metrics": metrics, "checkpoint": checkpoint, "extra": {"machine": machine()}}
 
 
-def diagnostics(model: LRVQ, scenes: SceneSet, seconds: float, num_agents: int) -> dict[str, Any]:
-    """Reconstruction and prior code accuracy on ``scenes``, and a one-line summary of them."""
+def diagnostics(model: LRVQ, scenes: SceneSet, seconds: float, num_agents: int,
+                progress: bool = False) -> dict[str, Any]:
+    """Reconstruction and prior code accuracy on ``scenes``, and a one-line summary of them.
+    ``progress``: a bar on stderr for each pass (the passes take a minute on a whole test split)."""
     with torch.no_grad():
-        recon = {k: v for k, v in reconstruction_metrics(model.vqvae, scenes, float(model.lambda_xi)).items()
-                 if k != "num_agents"}
-        prior = prior_metrics(model, scenes, chain=True)
+        recon = {k: v for k, v in reconstruction_metrics(model.vqvae, scenes, float(model.lambda_xi),
+                                                         progress=progress).items() if k != "num_agents"}
+        prior = prior_metrics(model, scenes, chain=True, progress=progress)
     summary = (
         f"reconstruction ADE/FDE {recon['recon_ade']:.3f}/{recon['recon_fde']:.3f} {scenes.info.unit}; "
         f"prior code accuracy {prior['acc']:.3f} (from all-[MASK]: {prior['acc_masked']:.3f}; "

@@ -15,19 +15,22 @@ from __future__ import annotations
 import torch
 
 from lrvq.data.batch import SceneSet
+from lrvq.evaluation.progress import agent_bar
 from lrvq.models.lrvq import LRVQ
 
 
 @torch.no_grad()
 def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: int = 0,
-                  chain: bool = False) -> dict[str, float]:
+                  chain: bool = False, progress: bool = False) -> dict[str, float]:
     """Validation loss and code accuracies, with seeded steps and noise (comparable over time);
-    ``chain=True`` adds ``acc_chain`` (a full reverse chain per agent: costlier)."""
+    ``chain=True`` adds ``acc_chain`` (a full reverse chain per agent: costlier). ``progress``:
+    a bar on stderr for each pass."""
     was = model.training
     model.eval()
     device = next(model.parameters()).device
     gen = torch.Generator(device=device).manual_seed(seed)
     loss_sum = acc_sum = masked_sum = weight_sum = 0.0
+    bar = agent_bar(scenes.num_agents, "prior accuracy", progress)
     for batch in scenes.batches(batch_size):
         batch = batch.to(device)
         B, n = batch.num_scenes, float(batch.num_agents)
@@ -39,17 +42,19 @@ def prior_metrics(model: LRVQ, scenes: SceneSet, batch_size: int = 256, seed: in
         acc_sum += float(out["acc"]) * n
         masked_sum += float(masked["acc"]) * n
         weight_sum += n
+        bar.update(batch.num_agents)
+    bar.close()
     model.train(was)
     w = max(weight_sum, 1.0)
     out = {"loss": loss_sum / w, "acc": acc_sum / w, "acc_masked": masked_sum / w}
     if chain:
-        out["acc_chain"] = chain_accuracy(model, scenes, batch_size=batch_size, seed=seed)
+        out["acc_chain"] = chain_accuracy(model, scenes, batch_size=batch_size, seed=seed, progress=progress)
     return out
 
 
 @torch.no_grad()
 def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batch_size: int = 256,
-                   seed: int = 0) -> float:
+                   seed: int = 0, progress: bool = False) -> float:
     """Fraction of the codes of real agents (every future step) that one sampled reverse chain
     of ``steps`` steps (None: all Psi, the authors' protocol) reproduces exactly. The chain
     samples at temperature 1 and without guidance whatever the model's sampling settings: this
@@ -60,6 +65,7 @@ def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batc
     device = next(model.parameters()).device
     gen = torch.Generator(device=device).manual_seed(seed)
     hits = total = 0
+    bar = agent_bar(scenes.num_agents, "prior accuracy, sampled chains", progress)
     try:
         for batch in scenes.batches(batch_size):
             batch = batch.to(device)
@@ -68,7 +74,9 @@ def chain_accuracy(model: LRVQ, scenes: SceneSet, steps: int | None = None, batc
             real = batch.agent_mask
             hits += int((drawn == target)[real].sum())
             total += int(real.sum()) * target.shape[-1]
+            bar.update(batch.num_agents)
     finally:
+        bar.close()
         model.train(was)
         model.sample_temperature, model.guidance = temperature, guidance
     return hits / max(total, 1)

@@ -12,17 +12,21 @@ from __future__ import annotations
 import torch
 
 from lrvq.data.batch import SceneSet
+from lrvq.evaluation.progress import agent_bar
 from lrvq.models.codebooks import codebook_usage
 
 
 @torch.no_grad()
-def reconstruction_metrics(model, scenes: SceneSet, lambda_xi: float, batch_size: int = 512) -> dict[str, float]:
+def reconstruction_metrics(model, scenes: SceneSet, lambda_xi: float, batch_size: int = 512,
+                           progress: bool = False) -> dict[str, float]:
+    """``progress``: a bar on stderr (agents), so a long report is never silent."""
     was_training = model.training
     model.eval()
     device = next(model.parameters()).device
     ade_sum = fde_sum = 0.0
     n = 0
     all_codes = []
+    bar = agent_bar(scenes.num_agents, "reconstruction report", progress)
     for batch in scenes.batches(batch_size):
         batch = batch.to(device)
         out = model(batch, lambda_xi)
@@ -32,6 +36,8 @@ def reconstruction_metrics(model, scenes: SceneSet, lambda_xi: float, batch_size
         fde_sum += float(err[..., -1][m].sum())
         n += int(m.sum())
         all_codes.append(out["codes"][m].cpu())
+        bar.update(int(m.sum()))
+    bar.close()
     model.train(was_training)
     usage = codebook_usage(torch.cat(all_codes), None, model.codebook_size)
     return {

@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 import torch
-from tqdm.auto import tqdm
 
 from lrvq.config import check_device
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.files import read_json_file, write_json_atomic
+from lrvq.evaluation.progress import agent_bar
 from lrvq.evaluation.resume import EvaluationProgress, scenes_digest, weights_digest
 from lrvq.metrics import PROTOCOL, MetricAccumulator
 from lrvq.sampling import INCOHERENT_REASON
@@ -141,8 +141,7 @@ def _evaluate(predict, coherence: dict[str, bool], sceneset: SceneSet, k: int, *
     # the bar counts agents, not batches: a batch costs about its agents x samples, and batches
     # differ many times over in agents (1 to 20+ per scene), so agents/s and the ETA stay honest
     scored = next(iter(accs.values())).num_agents
-    bar = tqdm(total=sceneset.num_agents, initial=scored, desc=f"evaluate {', '.join(coherence)}",
-               unit="agent", disable=not progress, leave=False, smoothing=0.1)
+    bar = agent_bar(sceneset.num_agents, f"evaluate {', '.join(coherence)}", progress, initial=scored, smoothing=0.1)
     rest = torch.arange(done * batch_size, len(sceneset))
     for i, batch in enumerate(sceneset.batches(batch_size, indices=rest), start=done + 1):
         batch = batch.to(device)
