@@ -49,3 +49,13 @@ def split(sset: SceneSet, n_val: int = 8) -> tuple[SceneSet, SceneSet]:
 
 def params_of(model: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+
+def tiny_lrvq(seed: int = 0):
+    """A randomly initialised tiny forecaster (VQ-VAE + prior) on INFO's shapes, in eval mode."""
+    from lrvq.models.lrvq import LRVQ
+    from lrvq.models.vqvae import VQVAE
+
+    torch.manual_seed(seed)
+    cfg = tiny_config()
+    return LRVQ(VQVAE(cfg.model, INFO.past_len, INFO.future_len, INFO.scale), cfg.prior, 1.0).eval()

@@ -68,18 +68,17 @@ def test_progress_bar_counts_agents_not_batches(monkeypatch):
     import lrvq.evaluation.report as report
 
     bars = []
+    real = report.agent_bar
 
-    class Recorder(report.tqdm):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.steps = []
-            bars.append(self)
+    def recording(*args, **kwargs):
+        bar = real(*args, **kwargs)
+        bar.steps = []
+        update = bar.update
+        bar.update = lambda n=1: (bar.steps.append(n), update(n))[1]
+        bars.append(bar)
+        return bar
 
-        def update(self, n=1):
-            self.steps.append(n)
-            return super().update(n)
-
-    monkeypatch.setattr(report, "tqdm", Recorder)
+    monkeypatch.setattr(report, "agent_bar", recording)
     evaluate_predictor(ConstantVelocity(), _set(), 1, dataset="toy", batch_size=2, progress=True)
     (bar,) = bars
     assert (bar.total, bar.unit) == (12, "agent")
