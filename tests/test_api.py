@@ -67,6 +67,25 @@ def test_predict_on_a_padded_array_gives_shape_unit_and_nan_padding(sdd):
     assert (np.linalg.norm(first_step - past[mask][:, None, -1], axis=-1) < 100).all()
 
 
+def test_forecast_plot_draws_the_scene_and_its_modes(sdd, tmp_path):
+    """``Forecast.plot`` (and ``lrvq.plot``): a figure of the pasts it forecast from, in the
+    model's unit with SDD's y pointing down; the modes view only for scene-coherent forecasts."""
+    past = _walks(2, 3)
+    f = sdd.predict(past, select="kmeans-scene", **SMALL)
+    assert f.past.shape == past.shape and f.future is None and f.dataset == "sdd"
+    fig = f.plot(1)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (px)" and "pointing down" in ax.get_ylabel()
+    (x0, x1), (y1, y0) = ax.get_xlim(), ax.get_ylim()
+    assert ((past[1][..., 0] > x0) & (past[1][..., 0] < x1) & (past[1][..., 1] > y0) & (past[1][..., 1] < y1)).all()
+    assert len(lrvq.plot(f, 0, modes=True).axes) >= SMALL["k"]
+    assert lrvq.plot(f, 0, tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="not scene-coherent"):
+        sdd.predict(past, select="kmeans", **SMALL).plot(0, modes=True)
+    with pytest.raises(ValueError, match="outside 0..1"):
+        f.plot(2)
+
+
 def test_list_padded_and_nan_padded_inputs_give_the_same_forecasts(sdd):
     past = _walks(2, 3, seed=1)
     mask = np.array([[True, True, True], [True, False, False]])

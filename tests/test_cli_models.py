@@ -421,6 +421,30 @@ def test_plot_log_chain_continues_the_epochs(runs, capsys):
     assert "--chain is for learning curves" in capsys.readouterr().err and not (root / "c2.png").exists()
 
 
+def test_plot_agent_modes_and_gif(runs, capsys):
+    """``--agent`` zooms on one agent, ``--modes`` draws the K joint scene futures of a
+    scene-coherent selection (and refuses per-agent k-means), ``--gif`` writes an animation."""
+    root, _ = runs
+    small = ("--k", 3, "--samples", 6, "--steps", 2)
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--agent", 0, *small,
+                 "--output", root / "agent.png") == 0
+    assert (root / "agent.png").read_bytes()[:4] == b"\x89PNG"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--select", "kmeans-scene", "--modes",
+                 *small, "--output", root / "modes.png") == 0
+    assert (root / "modes.png").read_bytes()[:4] == b"\x89PNG"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--gif", *small, "--output", root / "anim") == 0
+    assert (root / "anim.gif").read_bytes()[:6] == b"GIF89a"
+    capsys.readouterr()
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--modes", *small,
+                 "--output", root / "no.png") == 2
+    assert "--select kmeans is not scene-coherent" in capsys.readouterr().err and not (root / "no.png").exists()
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--agent", 99, *small,
+                 "--output", root / "no.png") == 2
+    assert "--agent 99" in capsys.readouterr().err
+    assert _main("plot", "--checkpoint", root / "prior", "--gif", *small, "--output", root / "no.png") == 2
+    assert "ending in .gif" in capsys.readouterr().err
+
+
 def test_plot_bad_scene_index(runs, capsys):
     root, _ = runs
     assert _main("plot", "--checkpoint", root / "prior", "--scene", 999, "--output", root / "x.png") == 2

@@ -8,6 +8,7 @@ The public API (see docs/API.md)::
     forecast = f.predict(scenes, k=20)                          # -> Forecast
     results = lrvq.evaluate(f, scenes)                          # -> Results
     several = lrvq.evaluate_selections(f, scenes)               # one draw, -> [Results] per selection
+    forecast.plot(0, "scene.png")                               # or lrvq.plot(forecast, 0): a figure
 
 The names are imported on first use, so ``import lrvq`` (and the ``lrvq`` command's start)
 does not pay for torch until something needs it.
@@ -15,7 +16,7 @@ does not pay for torch until something needs it.
 
 __version__ = "0.1.0"
 
-_API = ("Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset")
+_API = ("Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot")
 _CONFIG = "Config"  # lrvq.config.Config: the settings of a training run (configs/*.yaml)
 __all__ = ["__version__", *_API, _CONFIG]
 

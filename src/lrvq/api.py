@@ -32,7 +32,7 @@ from lrvq.models.lrvq import LRVQ, ForecastPredictor
 from lrvq.sampling import is_scene_coherent, parse_selects
 from lrvq.weights import resolve_checkpoint, validated_sampling
 
-__all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset"]
+__all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,9 @@ class Forecast:
     unit:      "px" or "m"; step_seconds: time between two future steps
     select:    how N guesses were reduced to K ("kmeans", "kmeans-scene", "medoid-scene",
                "uniform", "none"; :data:`lrvq.sampling.SCENE_COHERENT` says which are coherent)
+    past:      (B, A, Tp, 2) the observed positions forecast from (for :meth:`plot`)
+    future:    (B, A, T, 2) the true futures when the input had them (a SceneSet or SceneBatch), else None
+    dataset:   the name of the data the model was trained on ("sdd": image pixels, y pointing down)
     """
 
     positions: np.ndarray
@@ -54,6 +57,9 @@ class Forecast:
     unit: str
     step_seconds: float
     select: str
+    past: np.ndarray | None = None
+    future: np.ndarray | None = None
+    dataset: str = ""
 
     @property
     def num_scenes(self) -> int:
@@ -70,6 +76,35 @@ class Forecast:
     def scene(self, index: int) -> np.ndarray:
         """(A_i, K, T, 2): the forecasts of scene ``index``'s real agents, padding dropped."""
         return self.positions[index][self.mask[index]]
+
+    def plot(self, scene: int = 0, path: str | Path | None = None, *, agent: int | None = None,
+             modes: bool = False, gif: bool = False, title: str = ""):
+        """Draw scene ``scene``: each agent's past, its K forecasts and (when known) its true future,
+        framed on the agents, with axis labels in :attr:`unit`, a legend and a scale bar
+        (:mod:`lrvq.evaluation.plots`). ``agent``: zoom on that agent (its number on the plot,
+        0..A-1). ``modes``: the K joint scene forecasts as small multiples (scene-coherent
+        selections only). ``gif``: an animation of past then future (needs ``path``).
+
+        Returns the matplotlib Figure, or with ``path`` the file written (PNG, or GIF)."""
+        from lrvq.evaluation import plots
+
+        if self.past is None:
+            raise ValueError("this Forecast holds no pasts to draw (make it with Forecaster.predict)")
+        if not 0 <= scene < self.num_scenes:
+            raise ValueError(f"scene {scene} is outside 0..{self.num_scenes - 1}")
+        if modes and not self.coherent:
+            raise ValueError(f"modes are joint scene forecasts: select={self.select!r} is not scene-coherent")
+        future = None if self.future is None else self.future[scene]
+        args = (self.past[scene], future, np.nan_to_num(self.positions[scene]), self.mask[scene], self.dataset)
+        if gif:
+            if path is None:
+                raise ValueError("gif=True writes a file: give path")
+            return plots.animate_scene(*args, path, title, unit=self.unit, agent=agent)
+        if modes:
+            fig = plots.modes_figure(*args, unit=self.unit, title=title)
+        else:
+            fig = plots.scene_figure(*args, unit=self.unit, title=title, agent=agent)
+        return fig if path is None else plots.save_figure(fig, path)
 
 
 class Forecaster:
@@ -143,6 +178,7 @@ class Forecaster:
         if k < 1 or samples < 1:
             raise ValueError(f"k and samples must be positive, got k={k}, samples={samples}")
         past, agent_mask = self._pasts(scenes, mask)
+        drawn_past = torch.where(agent_mask[..., None, None], past.double(), float("nan")).numpy()
         device = self.device
         B, A = agent_mask.shape
         batch = scenes.scenes if isinstance(scenes, SceneSet) else scenes
@@ -163,7 +199,11 @@ class Forecaster:
             gen = generator.subset(range(start, min(start + batch_size, B)))
             pred = self.model.forecast(past[sl].to(device), m, k, samples, select, steps, gen).cpu()
             out[sl] = torch.where(m.cpu()[..., None, None, None], pred.double() + origin[sl, None, None, None], out[sl])
-        return Forecast(out.numpy(), agent_mask.numpy(), coherent, self.unit, self.info.step_seconds, select)
+        future = None
+        if isinstance(batch, SceneBatch):
+            future = torch.where(batch.agent_mask[..., None, None], batch.future.double(), float("nan")).numpy()
+        return Forecast(out.numpy(), agent_mask.numpy(), coherent, self.unit, self.info.step_seconds, select,
+                        drawn_past, future, self.info.name)
 
     def _pasts(self, scenes, mask) -> tuple[torch.Tensor, torch.Tensor]:
         """``(past (B, A, Tp, 2), mask (B, A) bool)`` from any accepted input, checked: float64
@@ -497,3 +537,10 @@ def evaluate_selections(
         if report:
             record["extra"].update(report)
     return [Results.from_dict(r) for r in records]
+
+
+def plot(forecast: Forecast, scene: int = 0, path: str | Path | None = None, **options: Any):
+    """``forecast.plot(scene, path, ...)``: see :meth:`Forecast.plot`."""
+    if not isinstance(forecast, Forecast):
+        raise TypeError(f"lrvq.plot draws a Forecast (Forecaster.predict), got {type(forecast).__name__}")
+    return forecast.plot(scene, path, **options)

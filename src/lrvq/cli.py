@@ -591,7 +591,14 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive_int, default=None)
     _add_sampler_flags(p)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--output", "-o", required=True, help="PNG path (several scenes: _<index> is added)")
+    p.add_argument("--agent", type=int, default=None, metavar="ID",
+                   help="zoom on one agent of the scene (its number on the plot, 0..A-1)")
+    p.add_argument("--modes", action="store_true",
+                   help="the K joint scene forecasts as small multiples (a scene-coherent --select: "
+                        "kmeans-scene, medoid-scene, uniform, none)")
+    p.add_argument("--gif", action="store_true", help="an animated GIF of past then future over time, not a PNG")
+    p.add_argument("--output", "-o", required=True,
+                   help="PNG (GIF with --gif) path (several scenes: _<index> is added)")
     p.set_defaults(func=_run_plot)
 
 
@@ -618,7 +625,13 @@ def _run_plot(args: argparse.Namespace) -> int:
     from lrvq.evaluation import plots
     from lrvq.files import check_output
 
-    args.output = str(plots.png_path(args.output))
+    if args.gif:
+        out = Path(args.output)
+        if out.suffix.lower() not in ("", ".gif"):
+            raise UsageError(f"--gif writes a GIF: give an output ending in .gif, not {out.name}")
+        args.output = str(out if out.suffix else out.with_name(out.name + ".gif"))
+    else:
+        args.output = str(plots.png_path(args.output))
     specs = [_log_spec(item) for item in args.log or []]
     check_output(args.output, inputs=[log for _, log in specs])
     if specs:
@@ -634,21 +647,40 @@ def _run_plot(args: argparse.Namespace) -> int:
         raise UsageError("plot needs --checkpoint (a scene plot) or --log (learning curves)")
     import lrvq
     from lrvq.evaluation.model_report import load_split
+    from lrvq.sampling import is_scene_coherent
 
+    if args.modes and not is_scene_coherent(args.select):
+        raise UsageError(f"--modes draws joint scene forecasts: --select {args.select} is not scene-coherent "
+                         "(use kmeans-scene, medoid-scene, uniform or none)")
+    if args.modes and (args.gif or args.agent is not None):
+        raise UsageError("--modes draws the whole scene as small multiples: without --gif or --agent")
     forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
+    _say(f"reading the {args.split} split", True)
     dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
                                  args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]
     if bad:
         raise UsageError(f"scene index {bad[0]} is outside 0..{len(scenes) - 1} of {dataset}/{scenes.split}")
     batch = scenes.scenes.select(torch.tensor(args.scene))
+    if args.agent is not None:
+        few = int(batch.agent_mask.sum(1).min())
+        if not 0 <= args.agent < few:
+            raise UsageError(f"--agent {args.agent}: the scene's agents are numbered 0..{few - 1}")
+    _say(f"sampling {args.samples if args.select != 'none' else args.k} futures for {len(args.scene)} scene(s), "
+         f"{args.select} -> {args.k}", True)
     pred = forecaster.predict(batch, args.k, args.samples, args.select, args.steps, args.seed,
                               batch_size=len(args.scene)).positions
     out = Path(args.output)
     for j, i in enumerate(args.scene):
         path = out if len(args.scene) == 1 else out.with_name(f"{out.stem}_{i}{out.suffix}")
         title = f"{dataset} {scenes.split} scene {i}: {args.k} forecasts ({args.select} of {args.samples})"
-        plots.plot_scene(batch.past[j], batch.future[j], pred[j], batch.agent_mask[j], dataset, path, title)
+        if args.agent is not None:
+            title += f", agent {args.agent}"
+        _say(f"drawing scene {i}", True)
+        draw = plots.animate_scene if args.gif else plots.plot_scene
+        kwargs = {} if args.gif else {"modes": args.modes}
+        draw(batch.past[j], batch.future[j], pred[j], batch.agent_mask[j], dataset, path, title,
+             unit=scenes.info.unit, agent=args.agent, **kwargs)
         print(f"scene {i} -> {path}")
     return 0
 
