@@ -111,3 +111,25 @@ def test_coherent_column_says_whether_a_sample_index_is_one_scene_future(tmp_pat
                          select=select, steps=2, progress=False)
     assert (table["coherent"] == coherent).all()
     assert (pd.read_csv(tmp_path / "out.csv")["coherent"] == coherent).all()
+
+
+def test_the_shipped_example_scene_gives_forecasts_for_each_of_its_agents(tmp_path):
+    """examples/sdd_nexus_3.csv (the README's predict example) with the shipped SDD model: every
+    one of its four pedestrians gets K forecasts of 12 steps, starting near where it was last seen
+    and moving on the way it walked (all four walk towards +x)."""
+    from pathlib import Path
+
+    import lrvq
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "sdd_nexus_3.csv"
+    tracks = pd.read_csv(example, dtype={"agent_id": str})
+    assert len(tracks) <= 300 and set(tracks.columns) == {"scene", "frame", "agent_id", "x", "y"}
+    out = forecast_csv(lrvq.load("sdd").model, example, tmp_path / "f.csv", k=4, num_samples=8, steps=2, seed=0,
+                       progress=False)
+    assert sorted(out.agent_id.unique()) == sorted(tracks.agent_id.unique())
+    assert len(out) == tracks.agent_id.nunique() * 4 * 12
+    last = tracks.sort_values("frame").groupby("agent_id").last()
+    first_step = out[out.step == out.step.min()].groupby("agent_id")[["x", "y"]].mean()
+    assert (np.hypot(*(first_step - last[["x", "y"]]).to_numpy().T) < 40).all()
+    final = out[out.step == out.step.max()].groupby("agent_id").x.median()
+    assert (final > last.x).all()
