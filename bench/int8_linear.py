@@ -5,7 +5,7 @@ tensor, activations quantised on the fly; fbgemm on x86), measured in one proces
 Shapes are the shipped SDD denoiser's (d = 64, MLP 128, fused q/k/v 192, 16 codes) on the rows
 of one scene group of the sampler (2,048 agent-samples x 12 future tokens = 24,576 rows). Each
 pair is timed alternately (``--repeats`` times, medians), so a busy machine slows both alike.
-The GEMMs with their bias are about 30% of a denoiser call (docs/BENCHMARKS.md, profile), so
+The GEMMs with their bias are about 30% of a denoiser call (docs/study/BENCHMARKS.md, profile), so
 this bounds what int8 can give the whole sampler. Writes bench/results/int8_linear.json.
 
     OMP_NUM_THREADS=1 python bench/int8_linear.py [--threads 1] [--repeats 15]

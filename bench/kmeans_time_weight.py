@@ -7,7 +7,7 @@ temperature), reduces that one draw with every W of ``--weights`` under ``--kmea
 k-means++ seeds, and reports the mean and spread over those seeds at the last horizon: the
 exploration that picks a W to try. ``--restarts`` adds the number of k-means runs R of which the
 lowest-inertia one is kept (``select(..., restarts=R)``; 1 is one run) as a second axis. The choice itself is made on fresh draws by
-``bench/compare_on_val.py --time-weights`` under a rule written first (docs/BENCHMARKS.md):
+``bench/compare_on_val.py --time-weights`` under a rule written first (docs/study/BENCHMARKS.md):
 
     python bench/kmeans_time_weight.py sdd --seed 100 --out w.json --plot w.png
     python bench/kmeans_time_weight.py nba-cle --scenes 100 --seed 100

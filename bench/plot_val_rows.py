@@ -1,10 +1,10 @@
 """Plot the per-agent ADE/FDE of bench/compare_on_val.py rows against one sampler knob.
 
-    python bench/plot_val_rows.py "G=docs/results/sdd_cfg_screen_seed9.json" \\
-        "G2=docs/results/sdd_cfginit_screen_seed9.json" --x guidance --output docs/img/sdd_guidance.png
+    python bench/plot_val_rows.py "G=docs/study/results/sdd_cfg_screen_seed9.json" \\
+        "G2=docs/study/results/sdd_cfginit_screen_seed9.json" --x guidance --output docs/study/img/sdd_guidance.png
 
-    python bench/plot_val_rows.py "mean of seeds 0-3=docs/results/a_seed0.json,...,docs/results/c_seed3.json" \
-        --x steps --where temperature=0.8 --output docs/img/steps.png
+    python bench/plot_val_rows.py "mean of seeds 0-3=docs/study/results/a_seed0.json,...,docs/study/results/c_seed3.json" \
+        --x steps --where temperature=0.8 --output docs/study/img/steps.png
 
 Each ``LABEL=FILE[,FILE...]`` is one line: the rows of those files (one model each), sorted by
 the knob ``--x`` (a row key of compare_on_val.py: guidance, temperature, time_weight, steps, ...),

@@ -110,7 +110,7 @@ def main() -> None:
     ap.add_argument("--run", choices=sorted(RECIPES), help="train one recipe (resumes if started)")
     ap.add_argument("--collect", action="store_true", help="table and plot of the runs found")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "recipe-study")
-    ap.add_argument("--docs", type=Path, default=ROOT / "docs")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "study")
     ap.add_argument("overrides", nargs="*", help="extra section.key=value overrides for --run")
     args = ap.parse_args()
     if args.run:

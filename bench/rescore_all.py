@@ -1,4 +1,4 @@
-"""Rescore every results file that README and docs/RESULTS.md use, on the WHOLE test splits.
+"""Rescore every results file that README and docs/study/RESULTS.md use, on the WHOLE test splits.
 
 Datasets: SDD, NFL, nba-cle and the five ETH/UCY scenes, each with its shipped model: N = 200
 -> K = 20 by every selection (per-agent k-means, scene k-means, scene medoids, uniform: scored

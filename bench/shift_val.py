@@ -15,7 +15,7 @@ target has speeds that no validation agent has, no weighting can score them: the
 how much of the target falls there (``target_mass_without_val_support``):
 
     python bench/shift_val.py ethucy-eth runs/ethucy-eth-scale/prior/best.safetensors \\
-        --dataset ethucy:eth --out docs/results/ethucy-eth_scale_shift_val.json
+        --dataset ethucy:eth --out docs/study/results/ethucy-eth_scale_shift_val.json
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ split (carved from train, ``lrvq.data.splits``) of each dataset, with the shippe
 
 Test data plays no part: the shipped default steps (``src/lrvq/weights/sample_steps.json``,
 read by ``lrvq.load``) are, at N = 200, the fewest steps within 1% of the best validation
-ADE20 (see docs/BENCHMARKS.md). Resumable: rows already in the output are
-kept and skipped. Writes bench/results/steps_sweep.json and docs/img/steps_sweep.png.
+ADE20 (see docs/study/BENCHMARKS.md). Resumable: rows already in the output are
+kept and skipped. Writes bench/results/steps_sweep.json and docs/study/img/steps_sweep.png.
 
     python bench/steps_sweep.py [--datasets sdd nfl] [--scenes 60] [--threads 1]
 """
@@ -106,7 +106,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--data-dir", default=None)
     p.add_argument("--output", default="bench/results/steps_sweep.json")
-    p.add_argument("--plot", default="docs/img/steps_sweep.png")
+    p.add_argument("--plot", default="docs/study/img/steps_sweep.png")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     out = Path(args.output)

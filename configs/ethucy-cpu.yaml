@@ -1,5 +1,5 @@
 # ETH/UCY leave-one-out with the CPU recipe of configs/sdd-cpu.yaml (chosen by the SDD recipe
-# study on its validation split, docs/RECIPE_STUDY.md): the model of ethucy-fast.yaml, trained
+# study on its validation split, docs/study/RECIPE_STUDY.md): the model of ethucy-fast.yaml, trained
 # with warm-up + cosine lr and an EMA of the weights, k-means codebook initialisation and
 # dead-codeword re-seeding, the authors' schedules (lambda_xi held at 0 for 30%, L2 loss,
 # VQ-weight ramp), 2.5x ethucy-fast's epochs; stage 2 with the same cosine lr + EMA and 2x the

@@ -1,5 +1,5 @@
 # NFL with the CPU recipe of configs/sdd-cpu.yaml (chosen by the SDD recipe study on its
-# validation split, docs/RECIPE_STUDY.md): the authors' model of nfl-fast.yaml (rank 4),
+# validation split, docs/study/RECIPE_STUDY.md): the authors' model of nfl-fast.yaml (rank 4),
 # trained with batches of 16 plays (2x nfl-fast's optimiser steps per epoch) for 6x its epochs,
 # warm-up + cosine lr, an EMA of the weights, k-means codebook initialisation and dead-codeword
 # re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss, VQ-weight
@@ -8,14 +8,14 @@
 # 0.64 m reconstruction against 0.42, 1.29/2.32 m ADE20/FDE20 at 3.2 s against 1.11/1.99) + 90 of
 # stage 2 (18.2 CPU-minutes; trained on that stage 1 taken out of the file with `lrvq export nfl
 # s1.safetensors --stage vqvae --float32`; 30 epochs, 6.6 CPU-minutes, validated 1.024/1.825 m at
-# 20 steps against 0.987/1.795, docs/RECIPE_STUDY.md). 20 reverse steps, chosen on the whole
-# validation split (docs/BENCHMARKS.md). The shipped nfl's stage 1 then trained 120 epochs more from
+# 20 steps against 0.987/1.795, docs/study/RECIPE_STUDY.md). 20 reverse steps, chosen on the whole
+# validation split (docs/study/BENCHMARKS.md). The shipped nfl's stage 1 then trained 120 epochs more from
 # those weights: `lrvq train vqvae --init nfl --config configs/nfl-cpu.yaml train.epochs=120
-# train.lr=3e-4` (37.7 CPU-minutes), with a 90-epoch stage 2 on it (docs/RECIPE_STUDY.md), then 200
+# train.lr=3e-4` (37.7 CPU-minutes), with a 90-epoch stage 2 on it (docs/study/RECIPE_STUDY.md), then 200
 # more: `lrvq train vqvae --init nfl --config configs/nfl-cpu.yaml train.epochs=200 train.lr=1e-3`
 # (76.1 CPU-minutes), again with a 90-epoch stage 2: the shipped nfl.
 # Stage 2 at 30 epochs had about 870 optimiser steps: an EMA of 0.999 (time constant 1,000 steps) validated
-# weights still ~40% at their initialisation and lost on validation (docs/RECIPE_STUDY.md); for an
+# weights still ~40% at their initialisation and lost on validation (docs/study/RECIPE_STUDY.md); for an
 # EMA on so short a run, use prior.ema_warmup: true.
 data:
   dataset: nfl

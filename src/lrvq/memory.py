@@ -4,7 +4,7 @@ The sampler allocates and frees activations of 6-13 MB per denoiser call, thousa
 per evaluation. glibc serves blocks that large with fresh ``mmap`` pages (its threshold adapts
 but stays under them) and trims the heap back to the OS after each free, so every call pays
 page faults and the kernel's zeroing of the same memory again: about 20% of the sampler's time
-on this project's 2-core machine (docs/BENCHMARKS.md). :func:`retain_freed_memory` raises
+on this project's 2-core machine (docs/study/BENCHMARKS.md). :func:`retain_freed_memory` raises
 glibc's mmap threshold to its maximum (32 MB) and its trim threshold to 1 GiB, so the pages
 stay mapped and are reused. It costs no memory beyond the process's peak, changes no result,
 and does nothing on other C libraries (musl, macOS, Windows). ``LRVQ_KEEP_MEMORY=0`` turns it

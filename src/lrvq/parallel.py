@@ -6,7 +6,7 @@ operator over torch's intra-op threads scales poorly at this model's size (d = 6
 reverse chain ran 1.78x faster on 2 threads than on 1, and the many small tensors (k-means,
 step bookkeeping) stay below torch's grain size and run on one thread anyway. Running whole
 groups side by side, one per thread with one intra-op thread each, keeps every core busy:
-200 -> 20 on SDD was about 1.13x faster than the 2-thread pool (docs/BENCHMARKS.md). torch
+200 -> 20 on SDD was about 1.13x faster than the 2-thread pool (docs/study/BENCHMARKS.md). torch
 releases the GIL inside its operators, so Python threads suffice. Each group computes what a
 one-thread run computes, bit for bit; against a multi-threaded run, floats differ by rounding
 (a GEMM sums in another order when split over threads).

@@ -324,7 +324,7 @@ class MultiHeadAttention(nn.Module):
 # -------------------------------------------------------------------- small attention
 # The networks' heads are tiny (head_dim 8, 12 steps, a few agents): scaled_dot_product_attention
 # then spends its time on per-(row, head) overhead. These inference-only forms give the same
-# function (up to float rounding) at 1.3-6x less time on CPU (bench: docs/BENCHMARKS.md).
+# function (up to float rounding) at 1.3-6x less time on CPU (bench: docs/study/BENCHMARKS.md).
 
 
 def _attend_bmm(qkv: Tensor, L: int) -> Tensor:

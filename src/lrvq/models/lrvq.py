@@ -41,7 +41,7 @@ class LRVQ(nn.Module):
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
         self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
         # x0 logits are divided by this at every reverse step (1: the paper's sampler; swept on
-        # validation by bench/compare_on_val.py --temperatures, docs/BENCHMARKS.md; lrvq.load sets
+        # validation by bench/compare_on_val.py --temperatures, docs/study/BENCHMARKS.md; lrvq.load sets
         # a shipped model's validated one from weights/sample_steps.json)
         self.sample_temperature = 1.0
         # classifier-free guidance scale g: every reverse step uses log p_u + g (log p_c - log p_u),
