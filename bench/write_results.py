@@ -1,7 +1,15 @@
-"""Build docs/RESULTS.md from the results files, so every number in it has a source.
+"""Write the manual's numbers from the results files, so every number in them has a source:
 
-Sources: docs/results/*.json (written by `lrvq evaluate ... --output` and `lrvq fit`),
-docs/results/*_training.json (budgets, summarised from run logs by this script with
+- README.md: the results table (between ``<!-- results-table:start -->`` and ``:end -->``, one row
+  per entry of ``README_ROWS`` below) and the measured times of its two commands (between
+  ``<!-- times:start -->`` and ``:end -->``, from docs/results/readme_times.json, written by
+  bench/time_readme_commands.py);
+- docs/RESULTS.md: every dataset's table, with the commands that make it and its plot;
+- docs/BENCHMARKS.md: the speed figures (bench/results/*.json, the evaluations' own timings);
+- docs/study/TARGETS.md: where the accuracy issue's targets stand.
+
+Sources: docs/results/*.json (written by `lrvq evaluate ... --output`, bench/rescore_all.py and
+`lrvq fit`), docs/results/*_training.json (budgets, summarised from run logs by this script with
 --summarise-runs), bench/results/*.json (speed) and docs/ablation_*.md (bench/ablation.py).
 
     python bench/write_results.py [--summarise-runs]
@@ -39,7 +47,6 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
             "`lrvq train prior --vqvae runs/sdd-c600-lr1e3/vqvae/best.safetensors --config configs/sdd-cpu.yaml "
             "data.val_by=video \"prior.scale_range=[0.75,1.33]\" prior.rotation_deg=180 prior.aux_weight=1.0 "
             "prior.epochs=300 --out runs/sdd-c600-aux1-p300/prior"),
-    "sdd-static": ("runs/sdd-static", "configs/sdd-fast.yaml model.codebook=static"),
     # stage 1: the 240-epoch one of runs/nfl-cpu240 (87.9 CPU-min; log lost with an older machine) trained 120
     # epochs more from its weights (37.7 CPU-min, docs/logs/nfl-init120), then 200 more (the log's budget); stage 2:
     # 90 epochs on it; both logs in docs/logs/nfl-c200-lr1e3
@@ -61,12 +68,12 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                 "prior.epochs=180 train.out_dir=runs/nba-cle-c150-aux1-p180` (38.1 CPU-min), then `lrvq train prior --vqvae "
                 "runs/nba-cle-c150-lr1e3/vqvae/best.safetensors --init runs/nba-cle-c150-aux1-p180/prior/best.safetensors "
                 "--config configs/nba-cle-cpu.yaml prior.aux_weight=1.0 prior.epochs=180 --out runs/nba-cle-p180-init/prior"),
-    # rule 40 (docs/RECIPE_STUDY.md): the constant-velocity residual frame, chosen by leave-one-location-out folds
+    # rule 40 (docs/study/RECIPE_STUDY.md): the constant-velocity residual frame, chosen by leave-one-location-out folds
     "ethucy-eth": cv_frame_run("eth"),
     # rule 41: the same, chosen by holding zara's other recordings out of zara1's training data
     "ethucy-zara1": cv_frame_run("zara1"),
     # the shipped stage 1 (runs/ethucy-hotel-cpu) trained 40 epochs more from its weights (docs/logs/ethucy-hotel-c40,
-    # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/RECIPE_STUDY.md, rule 33)
+    # the log's budget), then a fresh 20-epoch stage 2 with prior.aux_weight=1 on it (docs/study/RECIPE_STUDY.md, rule 33)
     "ethucy-hotel": ({"vqvae": "docs/logs/ethucy-hotel-c40", "prior": "docs/logs/ethucy-hotel-c40"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:hotel train.ema_warmup=true prior.ema_warmup=true train.threads=2` "
                      "(stage 1: 40 epochs, 26.4 CPU-min), then `lrvq train vqvae --init <that model: the ethucy-hotel file of commit 52d7235> --config configs/ethucy-cpu.yaml "
@@ -74,16 +81,13 @@ RUNS = {  # results name -> (run folder, or {stage: run folder} when the stages 
                      "train.out_dir=runs/ethucy-hotel-c40` (the stage 1 below) and `lrvq train prior --vqvae "
                      "runs/ethucy-hotel-c40/vqvae/best.safetensors --config configs/ethucy-cpu.yaml data.dataset=ethucy:hotel "
                      "train.ema_warmup=true prior.ema_warmup=true prior.aux_weight=1.0 --out runs/ethucy-hotel-c40/prior"),
-    # rule 41 (docs/RECIPE_STUDY.md): rule 40's recipe, chosen by holding univ's place out of its own training data
+    # rule 41 (docs/study/RECIPE_STUDY.md): rule 40's recipe, chosen by holding univ's place out of its own training data
     "ethucy-univ": cv_frame_run("univ"),
     # stage 1 of docs/logs/ethucy-zara2-cpu80, stage 2 (60 epochs) of docs/logs/ethucy-zara2-cpu80-p60
     "ethucy-zara2": ({"vqvae": "docs/logs/ethucy-zara2-cpu80", "prior": "docs/logs/ethucy-zara2-cpu80-p60"},
                      "configs/ethucy-cpu.yaml data.dataset=ethucy:zara2 train.epochs=80 train.ema_warmup=true "
                      "prior.ema_warmup=true prior.epochs=60"),
 }
-# the runs docs/img/ethucy_stage{1,2}_curves.png was drawn from (their logs were lost with an older machine)
-ETHUCY_FIGURE_RUNS = {"eth": "runs/ethucy-eth-cpu80", "hotel": "runs/ethucy-hotel-cpu", "univ": "runs/ethucy-univ-cpu",
-                      "zara1": "runs/ethucy-zara1-cpu", "zara2": "runs/ethucy-zara2-cpu"}
 MART_ETHUCY = {"eth": (0.35, 0.47), "hotel": (0.14, 0.22), "univ": (0.25, 0.45), "zara1": (0.17, 0.29),
                "zara2": (0.13, 0.22)}  # published (ANCHORS.md), full test splits
 PUBLISHED = {  # from ../shared/ANCHORS.md: published, per-agent best-of-20
@@ -224,10 +228,11 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
              f"Test split: {main['num_agents']} agents in {main['num_scenes']} scenes"
              f"{' (the first ' + str(main['extra']['limit']) + ' scenes of the split; baselines on the same scenes)' if main['extra'].get('limit') else ''}; "
              f"minADE/minFDE (K=20) in {main['unit']}; reverse steps: {main['extra']['params']['steps']}"
-             + (f"; sampling temperature {main['extra']['params']['temperature']} (chosen on validation: docs/BENCHMARKS.md, docs/RECIPE_STUDY.md)"
+             + (f"; sampling temperature {main['extra']['params']['temperature']}"
                 if "temperature" in main["extra"]["params"] else "")
-             + (f"; per-agent k-means time weight {main['extra']['params']['kmeans_time_weight']} (chosen on validation: docs/BENCHMARKS.md)"
-                if "kmeans_time_weight" in main["extra"]["params"] else "") + ".", ""]
+             + (f"; per-agent k-means time weight {main['extra']['params']['kmeans_time_weight']}"
+                if "kmeans_time_weight" in main["extra"]["params"] else "")
+             + f" (the shipped defaults, chosen on validation: docs/study/SAMPLER_SETTINGS.md#{key})" + ".", ""]
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
         lines += ["", NOT_COHERENT]
@@ -252,7 +257,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
             cpu = f"{stage['cpu_seconds'] / 60:.1f} CPU-min, " if "cpu_seconds" in stage else ""
             return f"{cpu}{stage['train_seconds'] / 60:.1f} min of training loop"
 
-        lines.append(f"Budget: `{t['config']}`; stage 1 {t['vqvae']['epochs']} epochs "
+        lines.append(f"Budget of the last run of each stage: stage 1 {t['vqvae']['epochs']} epochs "
                      f"({spent(t['vqvae'])}, best epoch {t['vqvae']['best_epoch']}), "
                      f"stage 2 {t['prior']['epochs']} epochs ({spent(t['prior'])}, best epoch "
                      f"{t['prior']['best_epoch']}); one CPU thread each, with other jobs sharing the 2 cores (so wall times are inflated).")
@@ -276,15 +281,27 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     return lines + [""] + figures(key)
 
 
+FIGURES = {  # results key -> (scene index of the test split, extra `lrvq plot` options, file name)
+    "sdd": [(1029, "", "sdd_forecast_1029.png"), (1029, "--select kmeans-scene --modes", "sdd_modes_1029.png"),
+            (3, "", "sdd_forecast_3.png"), (3, "--agent 2", "sdd_forecast_3_agent2.png")],
+    "nfl": [(5, "", "nfl_forecast_5.png")],
+    "nba-cle": [(5, "", "nba-cle_forecast_5.png")],
+    "ethucy-eth": [(30, "", "ethucy-eth_forecast_30.png")],
+}
+
+
+def figure_command(key: str, scene: int, options: str, name: str) -> str:
+    return f"lrvq plot --checkpoint {key} --scene {scene}{' ' + options if options else ''} --output docs/img/{name}"
+
+
 def figures(key: str) -> list[str]:
-    """Example forecasts made by ``lrvq plot --checkpoint KEY --scene I --output docs/img/KEY_forecast_I.png``."""
-    intro = Path("docs/results_intro.md").read_text()
-    pngs = [p for p in sorted(Path("docs/img").glob(f"{key}_forecast_*.png")) if p.name not in intro]
-    if not pngs:
-        return []
-    scene = pngs[0].stem.rsplit("_", 1)[1]
-    return [f"![{key} forecasts](img/{p.name})" for p in pngs] + [
-        "", f"(`lrvq plot --checkpoint {key} --scene {scene} --output docs/img/{pngs[0].name}`)", ""]
+    """The example forecasts of FIGURES that exist under docs/img, each with the command that drew it."""
+    lines = []
+    for scene, options, name in FIGURES.get(key, []):
+        if (Path("docs/img") / name).exists():
+            lines += [f"![{key} test scene {scene}{', ' + options if options else ''}](img/{name})", "",
+                      f"`{figure_command(key, scene, options, name)}`", ""]
+    return lines
 
 
 def ethucy_sampler() -> str:
@@ -298,7 +315,7 @@ def ethucy_sampler() -> str:
         return ""
     common = max(set(each.values()), key=list(each.values()).count)
     others = [f"{s} " + ", ".join(k for k in knob if k not in common) for s, knob in each.items() if knob != common]
-    return ", ".join(common) + (" (" + "; ".join(others) + ": chosen on validation, docs/BENCHMARKS.md)" if others else "")
+    return ", ".join(common) + (" (" + "; ".join(others) + ": chosen on validation, docs/study/SAMPLER_SETTINGS.md)" if others else "")
 
 
 def ethucy_section() -> list[str]:
@@ -378,22 +395,6 @@ def ethucy_section() -> list[str]:
               "--checkpoint ethucy-<scene> --select kmeans,kmeans-scene,medoid-scene,uniform`, `--samples 20 "
               "--select none`, and `lrvq evaluate --dataset ethucy:<scene> --method cv|cv-sampled --k 20`)."
               + (" Rows scored on their first scenes used `--limit L`." if partial else ""), ""]
-    if Path("docs/img/ethucy_stage1_curves.png").exists():
-        old = [s for s in ETHUCY if any(stage_folder(f"ethucy-{s}", stage) != ETHUCY_FIGURE_RUNS[s]
-                                        for stage in ("vqvae", "prior"))]
-        logs = " ".join(f'"{s}={ETHUCY_FIGURE_RUNS[s]}/vqvae/log.jsonl"' for s in ETHUCY)
-        note = (f" {', '.join(old)}: the curves are of the model before the shipped one, whose logs are in docs/logs"
-                if old else "")
-        lines += ["Learning curves of the five models, stage 1 and stage 2 (`lrvq plot --log " + logs
-                  + " --output docs/img/ethucy_stage1_curves.png`, and the `prior` logs for stage 2)." + note + ":", "",
-                  "![ETH/UCY stage 1](img/ethucy_stage1_curves.png)",
-                  "![ETH/UCY stage 2](img/ethucy_stage2_curves.png)", ""]
-    if Path("docs/img/ethucy_c40_stage1_curves.png").exists():  # the restarts of docs/RECIPE_STUDY.md, rule 33
-        lines += ["The five stage-1 restarts at the peak learning rate (40 epochs from the then shipped weights; hotel's is the shipped stage 1 now, eth's was until rule 40 replaced the eth model, "
-                  "the other three lost on validation: docs/RECIPE_STUDY.md, \"The shipped ETH/UCY stage 1s restarted\"; "
-                  "`lrvq plot --log \"eth=docs/logs/ethucy-eth-c40/vqvae/log.jsonl\" ... --output "
-                  "docs/img/ethucy_c40_stage1_curves.png`, one entry per scene):", "",
-                  "![ETH/UCY stage-1 restarts](img/ethucy_c40_stage1_curves.png)", ""]
     for s in ETHUCY:
         lines += figures(f"ethucy-{s}")
     return lines
@@ -482,26 +483,208 @@ def targets_section() -> list[str]:
 SDD_MISSED = (
     "**What was tried where a target is missed (SDD), and the next lever.** First the stage-1 recipe study on "
     "validation (below: validation reconstruction against CPU-minutes, the same model size; table and commands in "
-    "docs/RECIPE_STUDY.md), then one rule after another, each written before its numbers and judged on held-out "
+    "docs/study/RECIPE_STUDY.md), then one rule after another, each written before its numbers and judged on held-out "
     "training videos: longer stage 1s and restarts at the peak learning rate, scale augmentation, priors on rotated "
     "scenes, longer and 2-layer priors, a heavier x0 loss, the constant-velocity residual frame, sampling temperature, "
     "reverse steps, the k-means time weight and classifier-free guidance (\"Where we are behind, and "
-    "why\" at the end of this page; docs/RECIPE_STUDY.md, \"What next\", lists which won). Next levers, none tried: a "
+    "why\" at the end of docs/study/RESULTS.md; docs/study/RECIPE_STUDY.md, \"What next\", lists which won). Next levers, none tried: a "
     "stage 1 trained with a term for the prior's loss (each sharper stage 1 so far was harder for its prior), a "
     "smaller codebook with the longer stage 1, and selection on several held-out-video folds (one pair of videos "
     "decides a 1.4% margin today).\n\n![recipe study: validation reconstruction against CPU-minutes](img/recipe_study_sdd.png)")
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--summarise-runs", action="store_true", help="refresh *_training.json from runs/")
-    p.add_argument("--output", default="docs/RESULTS.md")
-    args = p.parse_args()
-    if args.summarise_runs:
-        summarise_runs()
-    head = Path("docs/results_intro.md").read_text()
-    out = [head]
-    out += targets_section()
+# ----------------------------------------------------------------------------- README.md
+
+# The README's one results table: the shipped models on their whole test splits, with the
+# defaults a user gets. One row per entry: (dataset label, results file in docs/results without
+# .json, horizon in s, key of PAPER / BEST_PUBLISHED, or None). To add a row (a new shipped
+# model, or another reducer of the same model, e.g. a learned one), add an entry here, write its
+# results file with the command that makes it, and rerun `python bench/write_results.py`.
+README_ROWS = [
+    ("SDD (px, 4.8 s)", "sdd_lrvq_kmeans", "4.8", "sdd"),
+    ("NFL (m, 3.2 s)", "nfl_lrvq_kmeans", "3.2", "nfl"),
+    ("nba-cle, 14 games: **not** LED's NBA benchmark (m, 4 s)", "nba-cle_lrvq_kmeans", "4.0", None),
+    ("ETH/UCY eth (m, 4.8 s)", "ethucy-eth_lrvq_kmeans", "4.8", "ethucy-eth"),
+    ("ETH/UCY hotel (m, 4.8 s)", "ethucy-hotel_lrvq_kmeans", "4.8", "ethucy-hotel"),
+    ("ETH/UCY univ (m, 4.8 s)", "ethucy-univ_lrvq_kmeans", "4.8", "ethucy-univ"),
+    ("ETH/UCY zara1 (m, 4.8 s)", "ethucy-zara1_lrvq_kmeans", "4.8", "ethucy-zara1"),
+    ("ETH/UCY zara2 (m, 4.8 s)", "ethucy-zara2_lrvq_kmeans", "4.8", "ethucy-zara2"),
+]
+# Published ADE20/FDE20 (per agent, best of 20), from ../shared/ANCHORS.md. PAPER: the LRVQ paper
+# (it reports no ETH/UCY; its NFL row is the 2017 season only, ours mixes 2017 with 2018-19 plays).
+PAPER = {"sdd": (7.86, 12.68), "nfl": (0.98, 1.68)}
+# The best published per-agent row on the same benchmark (lowest ADE20; SDD's DDTA row, unverified, left out).
+BEST_PUBLISHED = {
+    "sdd": ("PPT", 7.03, 10.65), "nfl": ("LRVQ", 0.98, 1.68),
+    "ethucy-eth": ("NMRF", 0.25, 0.37), "ethucy-hotel": ("NMRF", 0.11, 0.17), "ethucy-univ": ("MART", 0.25, 0.45),
+    "ethucy-zara1": ("MART", 0.17, 0.29), "ethucy-zara2": ("MART", 0.13, 0.22),
+}
+TIMES = RES / "readme_times.json"  # bench/time_readme_commands.py; {"placeholder": true} until measured
+
+
+def sampler(r: dict) -> str:
+    """The sampler settings a results file was scored with, e.g. ``200 -> 20 kmeans, 20 steps, T 0.8``."""
+    p = r["extra"]["params"]
+    parts = [f"{p['samples']} -> {r['k']} {p['select']}" if p["select"] != "none" else f"N = K = {r['k']}",
+             f"{p['steps']} steps"]
+    parts += [f"T {p['temperature']:g}"] if "temperature" in p else []
+    parts += [f"W {p['kmeans_time_weight']:g}"] if "kmeans_time_weight" in p else []
+    parts += [f"cap {p['speed_cap']:.3g}"] if "speed_cap" in p else []
+    parts += [f"g {p['guidance']:g}"] if "guidance" in p else []
+    return ", ".join(parts)
+
+
+def readme_table() -> list[str]:
+    """The README's results table (README_ROWS): a row whose results file is missing is left out."""
+    lines = ["| dataset (unit, horizon) | test agents | **lrvq**, shipped model | its sampler | sampled CV "
+             "| LRVQ paper | best published |", "|---|---|---|---|---|---|---|"]
+    for label, name, h, published in README_ROWS:
+        r = load(name)
+        if r is None:
+            continue
+        if r["extra"].get("limit"):
+            raise ValueError(f"{name}: scored on the first {r['extra']['limit']} scenes only; the README shows whole test splits")
+        cv = load("baseline_" + r["dataset"].replace(":", "-") + "_cv-sampled") or load(f"baseline_{name.split('_lrvq')[0]}_cv-sampled")
+        paper = PAPER.get(published or "")
+        best = BEST_PUBLISHED.get(published or "")
+        lines.append(f"| {label} | {r['num_agents']:,} | **{cells(r['horizons'][h]).replace('/', ' / ')}** | {sampler(r)} | "
+                     f"{cells(cv['horizons'][h]).replace('/', ' / ') if cv else '-'} | "
+                     f"{f'*{paper[0]:.2f} / {paper[1]:.2f}*' if paper else '-'} | "
+                     f"{f'*{best[1]:.2f} / {best[2]:.2f}* ({best[0]})' if best else '-'} |")
+    return lines
+
+
+def readme_times() -> list[str]:
+    """The measured times of the README's two commands (bench/time_readme_commands.py), or the marked placeholder."""
+    t = json.loads(TIMES.read_text()) if TIMES.exists() else {"placeholder": True}
+    if t.get("placeholder") or not t.get("commands"):
+        return ["**Times: placeholder, not measured yet.** `python bench/time_readme_commands.py` runs both "
+                "commands from a fresh clone 3 times each and writes `docs/results/readme_times.json`."]
+    parts = []
+    for name, what in (("main", "main job"), ("tests", "tests")):
+        c = t["commands"].get(name)
+        if c:
+            parts.append(f"{what} {c['median_s'] / 60:.1f} min (median; {c['min_s'] / 60:.1f}-{c['max_s'] / 60:.1f})")
+    return [f"Measured from a fresh clone, install included, {t['repeats']} runs each: " + ", ".join(parts)
+            + f"; {t['cpu']}, {t['cores']} cores, {t['measured']} (`python bench/time_readme_commands.py`)."]
+
+
+def replace_between(text: str, name: str, lines: list[str]) -> str:
+    """``text`` with the lines between ``<!-- NAME:start -->`` and ``<!-- NAME:end -->`` replaced."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    if start not in text or end not in text:
+        raise ValueError(f"README.md has no {start} ... {end} markers")
+    head, rest = text.split(start, 1)
+    tail = rest.split(end, 1)[1]
+    return head + start + "\n" + "\n".join(lines) + "\n" + end + tail
+
+
+def write_readme(path: Path = Path("README.md")) -> None:
+    text = path.read_text()
+    text = replace_between(text, "results-table", readme_table())
+    text = replace_between(text, "times", readme_times())
+    path.write_text(text)
+
+
+# ----------------------------------------------------------------------------- docs/BENCHMARKS.md
+
+def benchmarks_page() -> list[str]:
+    """Current speed figures, each with its command and CPU, from bench/results/*.json and the
+    evaluations' own timings (``extra.seconds``)."""
+    lines = ["# Benchmarks", "",
+             "Speed of training and forecasting on CPUs. This page is generated by `python bench/write_results.py` "
+             "from the JSON files named in each section, each written by the command beside it; every figure names "
+             "the CPU it was measured on. How the sampler's defaults were chosen, and the history of its speed-ups: "
+             "docs/study/BENCHMARKS.md.", ""]
+    lines += ["## The README's commands", "", *readme_times(), ""]
+    lines += ["## Evaluating a shipped model on its whole test split", "",
+              "Wall time of the forecasting pass (N = 200 guesses per agent reduced to K = 20, the shipped defaults; the "
+              "reconstruction and prior-accuracy reports add about a minute), from the results file's `extra.seconds`. "
+              "Command: `lrvq evaluate --checkpoint NAME --threads T --output docs/results/NAME_lrvq_kmeans.json` "
+              "(bench/rescore_all.py runs it for every model; files scored with several selections of one draw "
+              "give the draw's time).", "",
+              "| model | test agents | sampler | threads | CPU | seconds | ms per agent |", "|---|---|---|---|---|---|---|"]
+    for label, name, _, _ in README_ROWS:
+        r = load(name)
+        if r is None or "seconds" not in r["extra"]:
+            continue
+        m = r["extra"].get("machine", {})
+        lines.append(f"| {name.split('_lrvq')[0]} | {r['num_agents']:,} | {sampler(r)} | {m.get('threads', '?')} | "
+                     f"{m.get('cpu', '?')} | {r['extra']['seconds']:.0f} | {1000 * r['extra']['seconds'] / r['num_agents']:.0f} |")
+    lines.append("")
+    inf = Path("bench/results/inference.json")
+    if inf.exists():
+        d = json.loads(inf.read_text())
+        cur = d.get("current_model")
+        lines += ["## Forecasting speed per agent (`bench/inference.py` -> `bench/results/inference.json`)", "",
+                  f"Measured {d['date']} on {d['machine']}, median of {d['repeats']} runs; load average (1 min) "
+                  f"{d['load_average_1min']['median']:.1f}. Command: `python bench/inference.py`.", "",
+                  "| N -> K | reverse steps | scenes (agents) | seconds per agent | against the original code |",
+                  "|---|---|---|---|---|"]
+        if cur:
+            lines.append(f"| {cur['samples']} -> 20 {cur['select']} (shipped `{cur['checkpoint']}`) | {cur['steps']} | "
+                         f"{cur['scenes']} ({cur['agents']}) | {cur['new_s_per_agent']:.3f} | - |")
+        for r in d["runs"]:  # the sampler on the sdd weights of d["baseline_commit"], same architecture
+            if r["select"] == "none" or "speedup_vs_original" in r:
+                vs = f"{r['speedup_vs_original']:.1f}x faster" if "speedup_vs_original" in r else "-"
+                lines.append(f"| {r['samples']} -> 20 {r['select']} (sdd of commit {d['baseline_commit']}) | {r['steps']} | "
+                             f"{r['scenes']} ({r['agents']}) | {r['new_s_per_agent']:.3f} | {vs} |")
+        lines += ["", "The original code (aimagelab/LRVQ) was measured on the same machine at its 100 reverse steps. "
+                  "Seconds per agent grow about linearly with the reverse steps (the shipped sdd samples with 20).", ""]
+    tt = Path("bench/results/train_throughput.json")
+    if tt.exists():
+        d = json.loads(tt.read_text())
+        lines += ["## Stage-1 training throughput (`bench/train_throughput.py` -> `bench/results/train_throughput.json`)", "",
+                  f"Forward, backward and AdamW step over whole epochs of real batches, median of 3 epochs after a warm-up; "
+                  f"{d['machine']}, measured {d['date']}. Command: `python bench/train_throughput.py --threads 2 --epochs 3`.", "",
+                  "| setting | epoch (s) | scenes/s | agent-trajectories/s | against the original code |", "|---|---|---|---|---|"]
+        for name, r in d["settings"].items():
+            vs = (f"{r['ratio_to_original']:.1f}x ({r['original_agents_per_s']:.0f}/s)" if "ratio_to_original" in r else "-")
+            lines.append(f"| {name} ({r['scenes']:,} scenes, {r['agents']:,} agents) | {r['epoch_seconds_median']:.2f} | "
+                         f"{r['scenes_per_s']:,.0f} | {r['agents_per_s']:,.0f} | {vs} |")
+        lines.append("")
+    budgets = []
+    for _, name, _, _ in README_ROWS:
+        key = name.split("_lrvq")[0]
+        t = load(f"{key}_training")
+        if t and "vqvae" in t and "prior" in t:
+            cpu = [t[k].get("cpu_seconds") for k in ("vqvae", "prior")]
+            budgets.append(f"| {key} | {t['vqvae']['epochs']} | {t['vqvae']['train_seconds'] / 60:.1f} | "
+                           f"{t['prior']['epochs']} | {t['prior']['train_seconds'] / 60:.1f} | "
+                           f"{' + '.join(f'{c / 60:.1f}' for c in cpu if c) or '-'} |")
+    if budgets:
+        lines += ["## Training budgets of the shipped models (`docs/results/*_training.json`)", "",
+                  "The last training run of each stage (a shipped stage 1 restarted from earlier weights counts its last run "
+                  "only; docs/RESULTS.md gives each model's whole chain of commands). Minutes of the training loop, one CPU "
+                  "thread, other jobs sharing the cores; CPU-minutes where the log records them. Written by "
+                  "`python bench/write_results.py --summarise-runs` from the run logs in docs/logs/.", "",
+                  "| model | stage-1 epochs | stage-1 min | stage-2 epochs | stage-2 min | CPU-min (stage 1 + 2) |",
+                  "|---|---|---|---|---|---|", *budgets, ""]
+    return lines
+
+
+# ----------------------------------------------------------------------------- docs/RESULTS.md
+
+RESULTS_INTRO = """# Results
+
+The shipped models (`--checkpoint NAME`) on the **whole test split** of each dataset, sampled with their
+shipped defaults. This page is generated by `python bench/write_results.py` from the results files in
+`docs/results/`, each written by the command given under its table. Published numbers, from
+`../shared/ANCHORS.md`, are in *italics* and marked *published*; they were measured with other budgets
+(thousands of GPU epochs) and, for NFL and NBA, on other data. How the models and their settings were
+chosen: [docs/study/](study/README.md). What the metrics mean: [docs/METHOD.md](METHOD.md#metrics).
+
+**Protocol.** Models are selected on a validation split carved from the training data (never on test).
+Forecasts: N = 200 guesses per agent from the diffusion prior, reduced to K = 20 (per-agent k-means, the
+paper's protocol, unless the row says otherwise). `ADE/FDE` cells are per-agent minADE/minFDE (each agent's
+best of K, ADE and FDE minima taken independently), averaged over all agents of the split; the `joint`
+column takes, per scene, the one sample index that minimises the scene's mean error, and exists only for
+scene-coherent selections. Each results file records its machine under `extra.machine`.
+"""
+
+
+def results_page() -> list[str]:
+    out = [RESULTS_INTRO]
     out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
     out += dataset_section("NFL (metres)", "nfl", "nfl",
                            "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "
@@ -509,56 +692,6 @@ def main() -> None:
     out += dataset_section("NBA, small Cleveland set `nba-cle` (metres)", "nba-cle", "nba-cle",
                            "**Not LED's benchmark**: 14 games of one team; these numbers are NOT comparable with "
                            "published NBA tables (LRVQ 0.89/1.27 at 4 s on LED's data).")
-    out += ["Learning curves of the shipped NFL model (`configs/nfl-cpu.yaml`, 240 epochs of stage 1) and of the "
-            "80-epoch run before it (`lrvq plot --log \"80 epochs (previous nfl)=runs/nfl-cpu/vqvae/log.jsonl\" "
-            "\"240 epochs (shipped nfl)=runs/nfl-cpu240/vqvae/log.jsonl\" --output docs/img/nfl_stage1_curves.png`), "
-            "and of stage 2 on each (`lrvq plot --log \"on 80-epoch stage 1, EMA 0.999 (not shipped)=runs/nfl-cpu/prior/"
-            "log.jsonl\" \"on 80-epoch stage 1, no EMA (previous nfl)=runs/nfl-cpu-noema/prior/log.jsonl\" \"on 240-epoch "
-            "stage 1, no EMA (shipped nfl)=runs/nfl-cpu240/prior/log.jsonl\" --output docs/img/nfl_stage2_curves.png`): "
-            "with 870 optimiser steps, an average with a 1,000-step time constant is validated while still near its "
-            "initial weights (docs/RECIPE_STUDY.md). The stage-2 losses of the two stage-1 runs are over different "
-            "codes and do not compare. The \"shipped nfl\" of that figure is the 30-epoch stage 2 shipped until the "
-            "90-epoch one on the same stage 1 replaced it (the third figure: `lrvq plot --log \"90-epoch stage 2 on the "
-            "240-epoch stage 1 (shipped nfl)=docs/logs/nfl-p90/prior/log.jsonl\" --output "
-            "docs/img/nfl_stage2_p90_curves.png`; the 30-epoch run's log was lost with an older machine). The nfl shipped now "
-            "trained that 240-epoch stage 1 120 epochs more from its weights, with a 90-epoch stage 2 on it (fourth "
-            "figure: `lrvq plot --log \"stage 1, 120 epochs from the 240-epoch weights=docs/logs/nfl-init120/vqvae/"
-            "log.jsonl\" \"stage 2 (90 epochs)=docs/logs/nfl-init120/prior/log.jsonl\" --output "
-            "docs/img/nfl_init120_curves.png`), and then 200 more, at two learning rates (fifth figure, the shipped nfl "
-            "at lr 1e-3: `lrvq plot --log \"stage 1, 200 epochs more, lr 1e-3=docs/logs/nfl-c200-lr1e3/vqvae/log.jsonl\" "
-            "\"stage 1, 200 epochs more, lr 3e-4=docs/logs/nfl-c200-lr3e4/vqvae/log.jsonl\" \"stage 2 on lr 1e-3=docs/logs/"
-            "nfl-c200-lr1e3/prior/log.jsonl\" \"stage 2 on lr 3e-4=docs/logs/nfl-c200-lr3e4/prior/log.jsonl\" --output "
-            "docs/img/nfl_c200_curves.png`).", "",
-            "![NFL stage 1](img/nfl_stage1_curves.png)", "![NFL stage 2](img/nfl_stage2_curves.png)",
-            "![NFL stage 2, 90 epochs](img/nfl_stage2_p90_curves.png)", "![NFL, 120 epochs more](img/nfl_init120_curves.png)",
-            "![NFL, 200 epochs more (shipped)](img/nfl_c200_curves.png)", "",
-            "Learning curves of the nba-cle model shipped before the restart below (`configs/nba-cle-cpu.yaml`: 240 epochs of stage 1 and 90 of "
-            "stage 2, validation on the held-out DET game) and of the runs it was chosen against on that game "
-            "(`lrvq plot --log \"120 epochs (not shipped)=docs/logs/nba-cle-video120/vqvae/log.jsonl\" \"240 epochs "
-            "(shipped nba-cle)=docs/logs/nba-cle-video240/vqvae/log.jsonl\" --output docs/img/nba-cle_stage1_curves.png`; "
-            "`lrvq plot --log \"30 epochs (not shipped)=docs/logs/nba-cle-video240/prior/log.jsonl\" \"30 epochs, "
-            "rotated 180 deg (not shipped)=docs/logs/nba-cle-video240-rot180/prior/log.jsonl\" \"90 epochs (shipped "
-            "nba-cle)=docs/logs/nba-cle-video240-ep90/prior/log.jsonl\" --output docs/img/nba-cle_stage2_curves.png`, "
-            "all three on the 240-epoch stage 1; docs/logs/README.md):", "",
-            "![nba-cle stage 1](img/nba-cle_stage1_curves.png)", "![nba-cle stage 2](img/nba-cle_stage2_curves.png)", "",
-            "The shipped nba-cle's stage 1 is that 240-epoch run trained 150 epochs more from its weights at the peak "
-            "learning rate (`lrvq plot --log \"restart from epoch 240, lr 1e-3=docs/logs/nba-cle-c150-lr1e3/vqvae/log.jsonl\" "
-            "\"resumed 240 -> 360=docs/logs/nba-cle-video360/vqvae/log.jsonl\" --output docs/img/nba-cle_c150_curves.png`), "
-            "and its prior has a heavier x0 loss (`prior.aux_weight=1`; masked-code accuracy on the held-out game, "
-            "`lrvq plot --log ... --metric val_acc_masked --output docs/img/nba-cle_aux_curves.png`, the command in "
-            "docs/RECIPE_STUDY.md, nba-cle, decision 6), trained 180 epochs instead of 90 and sampled at temperature 0.8 "
-            "(decision 8; its 200 guesses are reduced by per-agent k-means with time weight 1, decision 9 and "
-            "docs/BENCHMARKS.md, \"k-means time weight\"; `lrvq plot --log \"90 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1/prior/log.jsonl\" "
-            "\"180 epochs (shipped nba-cle)=docs/logs/nba-cle-c150-aux1-p180/prior/log.jsonl\" --metric val_acc_masked "
-            "val_loss --output docs/img/nba-cle_p180_curves.png`), then trained 180 epochs more from its weights at the "
-            "peak learning rate (decision 10; `lrvq plot --log \"180 epochs (nba-cle before)=docs/logs/nba-cle-c150-aux1-p180/"
-            "prior/log.jsonl\" \"180 more from its weights, lr 1e-3 (shipped nba-cle)=docs/logs/nba-cle-p180-init/prior/"
-            "log.jsonl\" \"180 more from its weights, lr 3e-4=docs/logs/nba-cle-p180-init-lr3e4/prior/log.jsonl\" --metric "
-            "val_loss --output docs/img/nba-cle_p180init_curves.png`; each restart's epochs counted from 1):", "",
-            "![nba-cle stage 1 restarted](img/nba-cle_c150_curves.png)",
-            "![nba-cle priors with a heavier x0 loss](img/nba-cle_aux_curves.png)",
-            "![nba-cle prior, 90 and 180 epochs](img/nba-cle_p180_curves.png)",
-            "![nba-cle prior restarted](img/nba-cle_p180init_curves.png)", ""]
     out += ethucy_section()
     base = ["## Baselines on every dataset (test split, per-agent / joint at the last horizon)", "",
             "| dataset | unit | CV | sampled CV (K=20) | sampled CV joint |", "|---|---|---|---|---|"]
@@ -571,12 +704,30 @@ def main() -> None:
     out += base + ["", "Command: `lrvq evaluate --dataset D --method cv` and `--method cv-sampled --k 20` "
                    "(noise scales fitted on the fit split).", ""]
     for md in sorted(Path("docs").glob("ablation_*.md")):
-        out += [f"## Ablation: {md.stem.replace('ablation_', '').replace('_', ' ')}", "", md.read_text(), ""]
-    tail = Path("docs/results_outro.md")
-    if tail.exists():
-        out.append(tail.read_text())
-    Path(args.output).write_text("\n".join(out))
-    print(f"written {args.output}")
+        out += [f"## Ablation: {md.stem.replace('ablation_', '').replace('_', ' ')}", "",
+                "The paper's Tables 1 and 2 rerun at the `-fast` configs' budgets (minutes per stage); written by "
+                "`python bench/ablation.py`.", "", md.read_text(), ""]
+    return out
+
+
+def targets_page() -> list[str]:
+    return ["# The accuracy issue's targets", "",
+            "Generated by `python bench/write_results.py` from the shipped models' results files (docs/results/).", "",
+            *targets_section()[2:]]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--summarise-runs", action="store_true", help="refresh *_training.json from the run logs")
+    p.add_argument("--output", default="docs/RESULTS.md")
+    args = p.parse_args()
+    if args.summarise_runs:
+        summarise_runs()
+    Path(args.output).write_text("\n".join(results_page()))
+    Path("docs/BENCHMARKS.md").write_text("\n".join(benchmarks_page()))
+    Path("docs/study/TARGETS.md").write_text("\n".join(targets_page()))
+    write_readme()
+    print(f"written {args.output}, docs/BENCHMARKS.md, docs/study/TARGETS.md and README.md's table and times")
 
 
 if __name__ == "__main__":

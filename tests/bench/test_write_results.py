@@ -79,3 +79,83 @@ def test_sdd_budget_sums_the_chain_logs_and_the_lost_stage(wr):
     assert _row(wr.targets_section(), "SDD training").endswith("| **over** |")
     (Path(wr.SDD_CHAIN_LOGS[0]) / "log.jsonl").write_text(json.dumps({"epoch": 1, "seconds": 5.0}) + "\n")
     assert not any("SDD training" in line for line in wr.targets_section())  # a log without CPU times
+
+
+# ----------------------------------------------------------------- the README's table
+
+ROOT = SCRIPT.parents[1]
+
+
+def _scored(wr, name, dataset, h, ade, fde, limit=None, **params):
+    body = {"dataset": dataset, "unit": "px", "k": 20, "num_agents": 1234,
+            "horizons": {h: {"ade": ade, "fde": fde}},
+            "extra": {"limit": limit, "params": {"samples": 200, "select": "kmeans", "steps": 20, **params}}}
+    (wr.RES / f"{name}.json").write_text(json.dumps(body))
+
+
+def test_readme_table_has_a_row_per_scored_entry_with_the_published_rows_beside_it(wr):
+    _scored(wr, "sdd_lrvq_kmeans", "sdd", "4.8", 8.2157, 13.6846, temperature=0.8)
+    _scored(wr, "baseline_sdd_cv-sampled", "sdd", "4.8", 11.47, 20.88)
+    lines = wr.readme_table()
+    assert len(lines) == 3  # header, rule, the one entry with a results file
+    row = lines[2]
+    assert row.startswith("| SDD (px, 4.8 s) | 1,234 | **8.22 / 13.68** | 200 -> 20 kmeans, 20 steps, T 0.8 | 11.47 / 20.88 |")
+    assert "*7.86 / 12.68*" in row and "*7.03 / 10.65* (PPT)" in row
+    wr.README_ROWS = [*wr.README_ROWS, ("SDD, learned reducer", "sdd_lrvq_learned", "4.8", "sdd")]
+    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, select="learned")
+    assert wr.readme_table()[-1].startswith("| SDD, learned reducer | 1,234 | **8.00 / 13.00** | 200 -> 20 learned")
+    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, limit=40)
+    with pytest.raises(ValueError, match="first 40 scenes only"):
+        wr.readme_table()
+
+
+def test_replace_between_markers(wr):
+    text = "a\n<!-- t:start -->\nold\n<!-- t:end -->\nb\n"
+    assert wr.replace_between(text, "t", ["new", "rows"]) == "a\n<!-- t:start -->\nnew\nrows\n<!-- t:end -->\nb\n"
+    with pytest.raises(ValueError, match="no <!-- u:start -->"):
+        wr.replace_between(text, "u", [])
+
+
+@pytest.fixture()
+def real_wr(monkeypatch):
+    """The script reading the repository's own results files."""
+    spec = importlib.util.spec_from_file_location("write_results", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.chdir(ROOT)
+    return module
+
+
+def test_readme_table_and_times_are_up_to_date(real_wr):
+    """README.md holds what bench/write_results.py writes from docs/results (rerun it after a new results file)."""
+    readme = (ROOT / "README.md").read_text()
+    assert real_wr.replace_between(real_wr.replace_between(readme, "results-table", real_wr.readme_table()),
+                                   "times", real_wr.readme_times()) == readme
+
+
+def test_the_main_command_prints_the_readme_sdd_row(real_wr):
+    """The README's first command runs the shipped SDD model with its shipped defaults on the whole
+    test split, so its output is the table's SDD row: the row's results file must be that run."""
+    import re
+
+    from lrvq.weights import resolve_checkpoint, validated_sampling
+
+    readme = (ROOT / "README.md").read_text()
+    main = re.findall(r"```bash\n(.*?)```", readme, flags=re.S)[0]
+    evaluate = re.search(r"lrvq evaluate ([^&]*)", main).group(1).split()
+    assert evaluate == ["--checkpoint", "sdd", "--output", "results/sdd.json"]  # defaults only: no --steps etc.
+    label, name, h, _ = real_wr.README_ROWS[0]
+    r = real_wr.load(name)
+    params, defaults = r["extra"]["params"], validated_sampling(resolve_checkpoint("sdd"))
+    assert r["extra"]["checkpoint"] == "sdd" and not r["extra"].get("limit") and r["split"] == "test"
+    assert (params["samples"], params["select"], r["k"]) == (200, "kmeans", 20)
+    assert params["steps"] == defaults["steps"] and params.get("temperature", 1.0) == defaults.get("temperature", 1.0)
+    assert params.get("kmeans_time_weight", 0.0) == defaults.get("kmeans_time_weight", 0.0)
+    ade, fde = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
+    row = next(line for line in readme.splitlines() if line.startswith(f"| {label} |"))
+    assert f"**{ade:.2f} / {fde:.2f}**" in row
+
+
+def test_readme_is_a_page(real_wr):
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
