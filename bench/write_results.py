@@ -433,8 +433,8 @@ def log_cpu_minutes(folder: str) -> float | None:
 def targets_section() -> list[str]:
     """Where each target of the accuracy issue stands, from the results files of the shipped models."""
     lines = ["## Targets of the accuracy issue, where they stand", "",
-             "Whole test splits, the shipped models, per-agent 200 -> 20 k-means (each dataset's section below "
-             "has the full table and the commands; \"Where we are behind, and why\" at the end says what was tried).", "",
+             "Whole test splits, the shipped models, per-agent 200 -> 20 k-means (docs/RESULTS.md has each dataset's full "
+             "table and commands; docs/study/RESULTS.md, \"Where we are behind, and why\", says what was tried).", "",
              "| target | at most | shipped | status |", "|---|---|---|---|"]
     for key, name, target in RECON_TARGETS:
         r = load(f"{key}_lrvq_kmeans")
