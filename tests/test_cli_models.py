@@ -80,6 +80,23 @@ def test_evaluate_forecaster(runs, capsys):
     assert "prior code accuracy" in capsys.readouterr().out
 
 
+def test_evaluate_says_what_it_does_at_every_step(runs, capsys):
+    """No silent phase: reading, sampling, the report passes and writing each show a bar or a
+    status line on stderr; --no-progress keeps stderr quiet (as test_evaluate_forecaster checks)."""
+    root, csv = runs
+    out = root / "talk.json"
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--output", out) == 0
+    err = capsys.readouterr().err
+    steps = ["lrvq: reading the test split", "evaluate lrvq 6->3 kmeans:", "reconstruction report:",
+             "prior accuracy:", "prior accuracy, sampled chains:", f"lrvq: writing {out}"]
+    assert all(step in err for step in steps), err
+    assert [err.index(step) for step in steps] == sorted(err.index(step) for step in steps)
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--no-progress", "--output", out) == 0
+    assert capsys.readouterr().err == ""
+
+
 @pytest.mark.parametrize("flag, value, off, key, whose", [
     ("--temperature", 0.25, "1", "temperature", "the prior's"),
     ("--speed-cap", 0.05, "inf", "speed_cap", "the forecaster's"),  # 0.05: below every synthetic scene's speed
