@@ -5,8 +5,8 @@
 # warm-up + cosine lr, an EMA of the weights (with warm-up), k-means codebook initialisation and
 # dead-codeword re-seeding, and the authors' schedules (lambda_xi held at 0 for 30%, L2 loss,
 # VQ-weight ramp); stage 2 with cosine lr, no EMA, 90 epochs. Validation holds out a whole game
-# (val_by: video; the windows overlap, so carving single windows leaks, README "Training
-# details"). The stage-1 length (120 -> 240) and stage-2 length (30 -> 90) were chosen on that
+# (val_by: video; the windows overlap, so carving single windows leaks, docs/TRAINING.md,
+# "Training"). The stage-1 length (120 -> 240) and stage-2 length (30 -> 90) were chosen on that
 # held-out game (docs/study/RECIPE_STUDY.md, nba-cle). About 87 + 18 CPU-minutes (8,880 + 1,710 optimiser
 # steps; measured beside other jobs on the 2 cores).
 # The shipped `nba-cle` trains this config's stage 1, then 150 epochs more from its weights at the peak lr,

@@ -3,7 +3,7 @@
 Each scene also carries its game (``video``, the npz's ``game_id``) so that validation can hold
 out whole games (``val_by="video"``): nba-cle's windows start every 10 frames and are 30 long, so
 neighbouring windows of one game share frames and a validation carved by single windows overlaps
-training windows (README, Training details: model selection).
+training windows (docs/TRAINING.md, "Training": model selection).
 """
 
 from __future__ import annotations
