@@ -682,6 +682,9 @@ def _run_plot(args: argparse.Namespace) -> int:
         draw(batch.past[j], batch.future[j], pred[j], batch.agent_mask[j], dataset, path, title,
              unit=scenes.info.unit, agent=args.agent, **kwargs)
         print(f"scene {i} -> {path}")
+        if args.agent is None and not args.modes and plots.spread_out(batch.past[j], batch.future[j], batch.agent_mask[j]):
+            print(f"lrvq: scene {i}'s agents are far apart for their motion: --agent ID zooms on one "
+                  "(IDs as on the plot)", file=sys.stderr)
     return 0
 
 

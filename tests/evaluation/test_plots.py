@@ -192,3 +192,14 @@ def test_gif_has_one_frame_per_time_step(tmp_path):
     assert path.read_bytes()[:6] == b"GIF89a"
     with Image.open(path) as gif:
         assert gif.n_frames == past.shape[1] + future.shape[1]
+
+
+def test_spread_out_scenes_are_told_apart():
+    past, future, pred, mask = _scene(A=4, K=2)
+    assert not plots.spread_out(past, future, mask)
+    past[0] += 1000.0
+    future[0] += 1000.0
+    assert plots.spread_out(past, future, mask)
+    past[1:] += 1000.0  # agent 3 is padding: it does not count
+    future[1:] += 1000.0
+    assert not plots.spread_out(past, future, mask)

@@ -74,6 +74,18 @@ def frame_limits(points: np.ndarray, margin: float = 0.12, min_span: float = 0.0
     return (centre[0] - half[0], centre[0] + half[0]), (centre[1] - half[1], centre[1] + half[1])
 
 
+def spread_out(past, future, agent_mask, ratio: float = 8.0) -> bool:
+    """Whether a scene's agents are so far apart that each is small on its frame: the scene's span is
+    more than ``ratio`` times the largest span of one agent's past and future."""
+    m = np.asarray(agent_mask, bool)
+    tracks = np.concatenate([np.asarray(past, float)[m], np.asarray(future, float)[m]], axis=1)  # (A, T, 2)
+    if len(tracks) < 2:
+        return False
+    one = np.ptp(tracks, axis=1).max()
+    whole = np.ptp(tracks.reshape(-1, 2), axis=0).max()
+    return bool(whole > ratio * max(one, 1e-9))
+
+
 def nice_length(span: float) -> float:
     """A round length (1, 2 or 5 times a power of ten) near a fifth of ``span``."""
     target = max(span, 1e-9) / 5
