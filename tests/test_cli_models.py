@@ -80,6 +80,23 @@ def test_evaluate_forecaster(runs, capsys):
     assert "prior code accuracy" in capsys.readouterr().out
 
 
+def test_evaluate_says_what_it_does_at_every_step(runs, capsys):
+    """No silent phase: reading, sampling, the report passes and writing each show a bar or a
+    status line on stderr; --no-progress keeps stderr quiet (as test_evaluate_forecaster checks)."""
+    root, csv = runs
+    out = root / "talk.json"
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--output", out) == 0
+    err = capsys.readouterr().err
+    steps = ["lrvq: reading the test split", "evaluate lrvq 6->3 kmeans:", "reconstruction report:",
+             "prior accuracy:", "prior accuracy, sampled chains:", f"lrvq: writing {out}"]
+    assert all(step in err for step in steps), err
+    assert [err.index(step) for step in steps] == sorted(err.index(step) for step in steps)
+    assert _main("evaluate", "--checkpoint", root / "prior", "--dataset", f"csv:{csv}", "--samples", 6,
+                 "--k", 3, "--steps", 2, "--no-progress", "--output", out) == 0
+    assert capsys.readouterr().err == ""
+
+
 @pytest.mark.parametrize("flag, value, off, key, whose", [
     ("--temperature", 0.25, "1", "temperature", "the prior's"),
     ("--speed-cap", 0.05, "inf", "speed_cap", "the forecaster's"),  # 0.05: below every synthetic scene's speed
@@ -419,6 +436,30 @@ def test_plot_log_chain_continues_the_epochs(runs, capsys):
     capsys.readouterr()
     assert _main("plot", "--chain", "--output", root / "c2.png") == 2
     assert "--chain is for learning curves" in capsys.readouterr().err and not (root / "c2.png").exists()
+
+
+def test_plot_agent_modes_and_gif(runs, capsys):
+    """``--agent`` zooms on one agent, ``--modes`` draws the K joint scene futures of a
+    scene-coherent selection (and refuses per-agent k-means), ``--gif`` writes an animation."""
+    root, _ = runs
+    small = ("--k", 3, "--samples", 6, "--steps", 2)
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--agent", 0, *small,
+                 "--output", root / "agent.png") == 0
+    assert (root / "agent.png").read_bytes()[:4] == b"\x89PNG"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--select", "kmeans-scene", "--modes",
+                 *small, "--output", root / "modes.png") == 0
+    assert (root / "modes.png").read_bytes()[:4] == b"\x89PNG"
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--gif", *small, "--output", root / "anim") == 0
+    assert (root / "anim.gif").read_bytes()[:6] == b"GIF89a"
+    capsys.readouterr()
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--modes", *small,
+                 "--output", root / "no.png") == 2
+    assert "--select kmeans is not scene-coherent" in capsys.readouterr().err and not (root / "no.png").exists()
+    assert _main("plot", "--checkpoint", root / "prior", "--scene", 0, "--agent", 99, *small,
+                 "--output", root / "no.png") == 2
+    assert "--agent 99" in capsys.readouterr().err
+    assert _main("plot", "--checkpoint", root / "prior", "--gif", *small, "--output", root / "no.png") == 2
+    assert "ending in .gif" in capsys.readouterr().err
 
 
 def test_plot_bad_scene_index(runs, capsys):
