@@ -99,3 +99,55 @@ def test_portable_path_is_relative_inside_the_working_folder_only(tmp_path, monk
     assert portable_path("./runs/a.safetensors") == os.path.join("runs", "a.safetensors")
     assert portable_path(outside) == str(outside)  # cannot be made relative: kept as given
     assert portable_path("sdd") == "sdd"  # a shipped model's name, not a file here
+
+
+def test_a_hard_link_to_an_input_is_the_same_file(tmp_path):
+    src = tmp_path / "in.csv"
+    src.write_text("data")
+    os.link(src, tmp_path / "hard.csv")
+    with pytest.raises(OutputError, match="same file as the input"):
+        check_output(tmp_path / "hard.csv", inputs=[src])
+
+
+def test_an_output_equal_to_an_input_that_does_not_exist_yet_is_refused(tmp_path):
+    """Two outputs of one command (``-o x --progress-file x``): neither exists yet."""
+    with pytest.raises(OutputError, match="same file as the input"):
+        check_output(tmp_path / "x.json", inputs=[tmp_path / "sub" / ".." / "x.json"])
+
+
+def test_a_kill_9_temporary_file_is_removed_by_the_next_write_there(tmp_path):
+    """U6: the writer is killed mid-write; the next write into the folder removes its .tmp, and
+    a live process's temporary file is left alone."""
+    writer = subprocess.Popen(
+        [sys.executable, "-c", "import time; from lrvq.files import atomic_write\n"
+         f"atomic_write({str(tmp_path / 'big.bin')!r}, lambda tmp: (open(tmp, 'wb').write(b'x' * 1000), "
+         "print('writing', flush=True), time.sleep(60)))"],
+        stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert writer.stdout.readline().strip() == "writing"
+    writer.kill()
+    writer.wait()
+    stale = [p.name for p in tmp_path.iterdir()]
+    assert len(stale) == 1 and stale[0].startswith(".big.bin.") and stale[0].endswith(".tmp")
+    live = tmp_path / f".other.csv.{os.getppid()}.abc123.tmp"  # a running process's (our parent's) write
+    live.write_text("in progress")
+    atomic_write(tmp_path / "next.txt", _write("x"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["next.txt", live.name])
+
+
+def test_a_failed_write_is_one_output_error_and_leaves_nothing(tmp_path):
+    def full(tmp):
+        open(tmp, "w").write("part")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match=r"out\.txt: cannot write it \(No space left on device\); nothing was written"):
+        atomic_write(tmp_path / "out.txt", full)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_folder_may_not_replace_an_input(tmp_path):
+    from lrvq.files import check_run_folder
+
+    (tmp_path / "best.safetensors").write_text("stage 1")
+    with pytest.raises(OutputError, match=r"run file .*best\.safetensors is the same file as the input"):
+        check_run_folder(tmp_path, [tmp_path / "best.safetensors"])
+    check_run_folder(tmp_path / "other", [tmp_path / "best.safetensors"])

@@ -14,6 +14,13 @@ written *through*: its target file is replaced and the link is kept. Commands ca
 second, not after an hour of evaluation; ``atomic_write`` calls it again as the last guard.
 Run folders get an exclusive lock (:func:`lock_run_folder`) so two trainings cannot write
 into one.
+
+A write that fails (a full disk, a read-only folder) is one :class:`OutputError` naming the
+file, and its temporary file is removed on every way out: an exception, Ctrl-C, or SIGTERM
+(the ``lrvq`` command turns SIGTERM into an exception). A ``kill -9`` cannot be
+caught: its temporary file (``.<name>.<pid>.<random>.tmp``) is removed by the next write into
+that folder, once no process of that pid is alive. Every output gets the mode of a new file
+(``0666`` less the umask), whatever library wrote it.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 import stat
 import tempfile
 from pathlib import Path
@@ -58,6 +66,15 @@ def portable_path(path: str | Path) -> str:
     return os.path.relpath(full, here) if full.startswith(here + os.sep) else text
 
 
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether two paths name one file: the same inode when both exist (hard links, symlinks,
+    ``./x`` and ``x``), else the same resolved path (a file that does not exist yet)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
 def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output") -> Path:
     """The real file an output will be written to (symlinks followed); refuse unsafe targets.
 
@@ -77,9 +94,8 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
         shown = f"{given}" + (f" (a link to {real})" if real != given.absolute() else "")
         raise OutputError(f"{what} {shown} is {_kind(st.st_mode)}; give a file path (nothing was written)")
     for source in inputs:
-        src = Path(source)
-        if src.exists() and Path(os.path.realpath(src)) == real:
-            raise OutputError(f"{what} {given} is the same file as the input {src}; choose another output path")
+        if source is not None and same_file(source, real):
+            raise OutputError(f"{what} {given} is the same file as the input {source}; choose another output path")
     parent = real.parent
     while not parent.exists():  # the first existing ancestor decides whether we may create it
         parent = parent.parent
@@ -93,7 +109,9 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
 def atomic_write(path: str | Path, write: Callable[[str], None], inputs: Iterable[str | Path] = ()) -> Path:
     """Call ``write(tmp_path)`` to produce the content, then move it to ``path``.
 
-    ``path`` is checked with :func:`check_output` first (a symlink is written through).
+    ``path`` is checked with :func:`check_output` first (a symlink is written through). An
+    ``OSError`` while writing (no space left, a read-only folder, ...) is an
+    :class:`OutputError` naming ``path``; the temporary file is removed whatever happens.
     Returns the path as given.
     """
     real = check_output(path, inputs)
@@ -101,23 +119,74 @@ def atomic_write(path: str | Path, write: Callable[[str], None], inputs: Iterabl
         real.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"output {path}: cannot create folder {real.parent} ({e.strerror})") from None
+    remove_stale_temporaries(real.parent)
     try:
-        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.{os.getpid()}.", suffix=".tmp")
     except OSError as e:  # e.g. a read-only file system, which os.access does not see for root
         raise OutputError(f"output {path}: cannot write in {real.parent} ({e.strerror})") from None
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions of a new file
     try:
         write(tmp)
+        os.chmod(tmp, new_file_mode())  # mkstemp makes 0600, some writers replace the file: one mode for all
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, real)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"output {path}: cannot write it ({e.strerror or e}); nothing was written") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return Path(path)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes, inputs: Iterable[str | Path] = ()) -> Path:
+    """:func:`atomic_write` of bytes made in memory (safetensors, torch.save): the disk is
+    written by Python's own file calls, so a full disk is an ``OSError`` like any other."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), inputs)
+
+
+def new_file_mode() -> int:
+    """The permissions of a new file under the current umask (``0666 & ~umask``)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_TEMPORARY = re.compile(r"^\..+\.(\d+)\.[^.]+\.tmp$")
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_write` in ``folder`` whose process is gone
+    (a ``kill -9`` mid-write); those of live processes are kept. Returns the removed paths."""
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        m = _TEMPORARY.match(name)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        path = Path(folder) / name
+        try:
+            path.unlink()
+            removed.append(path)
+        except OSError:
+            pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
@@ -157,8 +226,11 @@ def lock_run_folder(folder: str | Path) -> Iterator[Path]:
         return
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"run folder {folder} is a file")
-    folder.mkdir(parents=True, exist_ok=True)
-    handle = open(folder / LOCK_NAME, "a")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle = open(folder / LOCK_NAME, "a")
+    except OSError as e:
+        raise OutputError(f"run folder {folder}: cannot write there ({e.strerror})") from None
     try:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -179,3 +251,12 @@ def lock_run_folder(folder: str | Path) -> Iterator[Path]:
 
 _HELD: dict[str, int] = {}  # folders this process holds, with nesting depth
 LOCK_NAME = ".train.lock"
+# what a training run writes into its folder (lrvq.training.loop)
+RUN_FILES = ("last.safetensors", "best.safetensors", "last.json", "best.json", "log.jsonl")
+
+
+def check_run_folder(folder: str | Path, inputs: Iterable[str | Path]) -> None:
+    """Refuse a run folder whose files (:data:`RUN_FILES`) would replace one of ``inputs``
+    (``train prior --vqvae D/best.safetensors --out D``), before any work."""
+    for name in RUN_FILES:
+        check_output(Path(folder) / name, inputs, what="run file")
