@@ -50,7 +50,7 @@ def test_load_imports_no_training_code():
 def test_load_names_what_it_loaded(sdd, tmp_path):
     assert (sdd.dataset, sdd.unit, sdd.past_len, sdd.future_len) == ("sdd", "px", 8, 12)
     assert "sdd" in repr(sdd) and not sdd.model.training
-    with pytest.raises(FileNotFoundError, match="neither a file nor a shipped model"):
+    with pytest.raises(FileNotFoundError, match="no file or folder .*nothing exists, and it is not the name of a shipped model"):
         lrvq.load(tmp_path / "nothing")
 
 

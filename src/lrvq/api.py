@@ -20,6 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from lrvq import checks
 from lrvq.rng import SceneRNG
 from lrvq.checkpoints import check_dataset, dataset_family, info_from_dict, load_forecaster
 from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
@@ -140,9 +141,9 @@ class Forecaster:
         or on the other scenes given.
         """
         coherent = is_scene_coherent(select)
-        if k < 1 or samples < 1:
-            raise ValueError(f"k and samples must be positive, got k={k}, samples={samples}")
+        k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)
         past, agent_mask = self._pasts(scenes, mask)
+        self.model.check_memory(agent_mask, k if select == "none" else samples)
         device = self.device
         B, A = agent_mask.shape
         batch = scenes.scenes if isinstance(scenes, SceneSet) else scenes
@@ -216,8 +217,11 @@ class Forecaster:
             mask = None if mask is None else np.asarray(mask)[None]
         if past.ndim != 4 or past.shape[-1] != 2:
             raise ValueError(f"pasts must be (B, A, Tp, 2) or (A, Tp, 2), got shape {past.shape}")
-        if mask is None:
-            mask = np.isfinite(past).all(axis=(2, 3))
+        if 0 in past.shape[:3]:
+            raise ValueError(f"pasts of shape {past.shape} hold no agent or no step; give (B, A, Tp, 2) with "
+                             "at least one agent")
+        if mask is None:  # padding is an all-NaN past; a real past with a NaN or inf is refused below
+            mask = ~np.isnan(past).all(axis=(2, 3))
         mask = np.asarray(mask)
         if mask.shape != past.shape[:2]:
             raise ValueError(f"mask must be (B, A) = {past.shape[:2]}, got shape {mask.shape}")
@@ -259,17 +263,12 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     classifier-free guidance scale g of a prior trained with ``prior.context_dropout > 0`` (validated,
     else 1: the plain conditional prior; see ``LRVQ.guidance``).
     """
-    if temperature is not None and not (math.isfinite(temperature) and temperature > 0):
-        raise ValueError(f"temperature must be a positive number, got {temperature!r}")
-    if time_weight is not None and not (math.isfinite(time_weight) and time_weight >= 0):
-        raise ValueError(f"time_weight must be a number >= 0, got {time_weight!r}")
-    if kmeans_restarts is not None and (isinstance(kmeans_restarts, bool) or not isinstance(kmeans_restarts, int)
-                                        or kmeans_restarts < 1):
-        raise ValueError(f"kmeans_restarts must be an integer >= 1, got {kmeans_restarts!r}")
-    if speed_cap is not None and not (speed_cap > 0):  # inf is allowed: no cap
-        raise ValueError(f"speed_cap must be a positive number (inf: no cap), got {speed_cap!r}")
-    if guidance is not None and not (math.isfinite(guidance) and guidance >= 0):
-        raise ValueError(f"guidance must be a number >= 0, got {guidance!r}")
+    temperature = None if temperature is None else checks.number("temperature", temperature, 0, strict=True)
+    time_weight = None if time_weight is None else checks.number("time_weight", time_weight, 0)
+    kmeans_restarts = checks.optional_integer("kmeans_restarts", kmeans_restarts, 1)
+    speed_cap = None if speed_cap is None else checks.number("speed_cap", speed_cap, 0, strict=True, inf=True,
+                                                             note="inf: no cap")
+    guidance = None if guidance is None else checks.number("guidance", guidance, 0)
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
@@ -354,8 +353,9 @@ def _check_scenes(model: Forecaster, scenes: SceneSet, allow: bool) -> None:
     """Refuse to score a forecaster on another dataset's scenes (``allow``: a warning instead).
 
     A known dataset of another family (an SDD model on NBA scenes) is refused even when the shapes
-    happen to fit; scenes of no known dataset (a user's own tracks, synthetic scenes) only when
-    their unit differs from the model's. The CLI makes the same check before loading the data."""
+    happen to fit; one's own tracks (``csv:``) and scenes of no known dataset (synthetic scenes)
+    only when their unit differs from the model's. The CLI makes the same check (``check_dataset``)
+    before loading the data."""
     name = scenes.info.name
     if dataset_family(name) == dataset_family(model.dataset):
         return
@@ -406,9 +406,11 @@ def evaluate(
     """
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)
     extra = dict(extra or {})
     if isinstance(model, Forecaster):
         _check_scenes(model, scenes, allow_other_dataset)
+        model.model.check_memory(scenes.scenes.agent_mask, k if select == "none" else samples)
         predictor = model.predictor(samples, select, steps)
         method = f"lrvq {samples}->{k} {select}" if select != "none" else f"lrvq N=K={k}"
         record = evaluate_predictor(
@@ -478,7 +480,9 @@ def evaluate_selections(
         raise TypeError(f"evaluate_selections needs a Forecaster (lrvq.load), got {type(model).__name__}")
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)
     _check_scenes(model, scenes, allow_other_dataset)
+    model.model.check_memory(scenes.scenes.agent_mask, samples)
     selects = parse_selects(selects)
     predictor = ForecastPredictor(model.model, samples, selects, steps)
     records = evaluate_modes(

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -61,6 +62,12 @@ def skipped_agents(meta, chosen: np.ndarray, past_len: int, all_windows: bool) -
     return pd.DataFrame(rows, columns=["scene", "agent_id", "reason"])
 
 
+def skipped_message(input_path, skipped: pd.DataFrame) -> str:
+    """The warning naming every skipped agent, one per line, with its scene and reason."""
+    lines = [f"  {a!r}{f' (scene {sc!r})' if sc else ''}: {r}" for sc, a, r in skipped.itertuples(index=False)]
+    return f"{input_path}: {len(skipped)} agent(s) got no forecast:\n" + "\n".join(lines)
+
+
 def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
     """Index of the window with the largest start frame of each scene value."""
     order = np.lexsort((start_frame, scene))
@@ -82,13 +89,25 @@ def forecast_csv(
     frame_step: int | None = None,
     batch_size: int = 64,
     progress: bool = True,
+    inputs: Sequence[str | Path] = (),
+    unit: str | None = None,
 ) -> pd.DataFrame:
-    check_output(output_path, inputs=[input_path])  # before any work; never overwrite the input
+    """Forecast the tracks of ``input_path`` into ``output_path`` (see the module's text).
+    ``inputs``: other files the command reads (its checkpoint), which the output may not replace.
+    ``unit``: the model's unit; a CSV is read as metres, so a model of another unit (SDD's
+    pixels) is warned about."""
+    inputs = [input_path, *inputs]
+    check_output(output_path, inputs=inputs)  # before any work; never overwrite an input
     vq = model.vqvae
     coherent = is_scene_coherent(select)
     windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
     scenes, meta = windows.scenes, windows.meta
+    if unit is not None and unit != scenes.info.unit:
+        warnings.warn(f"{input_path}: tracks CSVs are read as {scenes.info.unit!r}, but this model forecasts "
+                      f"{unit!r} (it was trained on data in {unit}): its forecasts of these tracks are unlikely "
+                      "to mean anything unless the CSV's coordinates are in the model's unit", stacklevel=2)
     chosen = np.arange(len(scenes)) if all_windows else latest_windows(meta.scene, meta.start_frame)
+    model.check_memory(scenes.scenes.agent_mask[torch.from_numpy(chosen)], k if select == "none" else num_samples)
     # one generator per window, keyed by its scene label and first frame: forecasts do not
     # depend on the row order of the file or on batch_size
     keys = [f"{sc}|{f}" for sc, f in zip(meta.scene[chosen], meta.start_frame[chosen])]
@@ -120,8 +139,6 @@ def forecast_csv(
     skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)
     table.attrs["skipped"] = skipped
     if len(skipped):
-        shown = "; ".join(f"{a!r}{f' (scene {s!r})' if s else ''}: {r}" for s, a, r in skipped.head(5).itertuples(index=False))
-        more = f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""
-        warnings.warn(f"{input_path}: {len(skipped)} agent(s) got no forecast: {shown}{more}", stacklevel=2)
-    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=[input_path])
+        warnings.warn(skipped_message(input_path, skipped), stacklevel=2)
+    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=inputs)
     return table

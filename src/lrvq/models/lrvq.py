@@ -39,7 +39,7 @@ class LRVQ(nn.Module):
         self.adaptive_aux = bool(getattr(prior_cfg, "adaptive_aux", False))
         self.context_dropout = float(getattr(prior_cfg, "context_dropout", 0.0))
         self.register_buffer("lambda_xi", torch.tensor(float(lambda_xi)))
-        self.sample_steps = min(prior_cfg.sample_steps, prior_cfg.steps)  # default reverse steps
+        self.sample_steps = prior_cfg.sample_steps or prior_cfg.steps  # default reverse steps
         # x0 logits are divided by this at every reverse step (1: the paper's sampler; swept on
         # validation by bench/compare_on_val.py --temperatures, docs/BENCHMARKS.md; lrvq.load sets
         # a shipped model's validated one from weights/sample_steps.json)
@@ -59,6 +59,32 @@ class LRVQ(nn.Module):
         self.chunk_agent_samples = 2048  # sampling works on groups of scenes of about this size (2048: fastest of 512-4096 measured)
         self.chunk_tokens = 2048 * 12  # ... and denoiser calls of at most this many token rows (SDD: 2048 x 12)
         self.parallel_groups = True  # groups on single-threaded workers when scenes have their own generators
+        self.heads = max(prior_cfg.heads, vqvae.cfg.heads)  # for memory_estimate
+
+    def memory_estimate(self, agents: int, samples: int) -> float:
+        """About the bytes sampling one scene of ``agents`` agents with ``samples`` guesses needs
+        at its peak: per guess, the x0 logits over the codebook (and their softmax), the codes
+        and the decoded futures; per scene, the social attention over its agents (heads x steps x
+        agents^2 scores, and their softmax), which no chunking of the guesses makes smaller."""
+        T, steps = self.vqvae.future_len, max(self.vqvae.future_len, self.vqvae.past_len)
+        per_guess = T * (2 * 4 * self.vqvae.codebook_size + 2 * 8 + 4 * 2 * 4)
+        return float(agents) * samples * per_guess + 2 * 4 * self.heads * steps * float(agents) ** 2
+
+    def check_memory(self, agent_mask: Tensor, samples: int) -> None:
+        """Refuse, before any work, scenes whose sampling would need more than the memory limit
+        (:func:`lrvq.checks.memory_limit_bytes`, ``$LRVQ_MEMORY_LIMIT_GB``): the error names the
+        scene size, the estimate, the limit and how to change it."""
+        from lrvq.checks import MEMORY_LIMIT_ENV, memory_limit_bytes
+
+        if agent_mask.numel() == 0:
+            return
+        agents = int(agent_mask.sum(-1).max())
+        need, limit = self.memory_estimate(agents, samples), memory_limit_bytes()
+        if need > limit:
+            raise ValueError(
+                f"sampling a scene of {agents} agents with {samples} samples of {self.vqvae.future_len} steps needs "
+                f"about {need / 1e9:.3g} GB, above the memory limit of {limit / 1e9:.3g} GB: give fewer agents per "
+                f"scene (split the scene) or fewer samples, or raise the limit with {MEMORY_LIMIT_ENV}=<GB>")
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -244,6 +270,7 @@ class LRVQ(nn.Module):
         if "none" in selects and len(selects) > 1:
             raise ValueError("select 'none' (N = K) is its own draw; evaluate it separately")
         n = k if selects == ("none",) else num_samples
+        self.check_memory(agent_mask, n)
         outs = {m: past.new_zeros(*agent_mask.shape, k, self.vqvae.future_len, 2) for m in selects}
         budget = self.chunk_agent_samples if past.device.type == "cpu" else 1 << 20
 
