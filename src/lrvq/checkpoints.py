@@ -20,11 +20,12 @@ from typing import Any
 
 import torch
 from safetensors import safe_open
-from safetensors.torch import save_file
+from safetensors.torch import save as safetensors_bytes
 
-from lrvq.config import Config, check_device
+from lrvq import checks
+from lrvq.config import Config, ConfigError, check_device
 from lrvq.data.batch import DatasetInfo
-from lrvq.files import atomic_write
+from lrvq.files import write_bytes_atomic
 from lrvq.models.lrvq import LRVQ
 from lrvq.models.vqvae import VQVAE
 
@@ -36,7 +37,7 @@ def write_tensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict
     """The checkpoint format itself: safetensors with the metadata as JSON under ``META_KEY``,
     written atomically (used by training and by ``lrvq export``); ``inputs`` may not be
     overwritten (see :func:`lrvq.files.check_output`)."""
-    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={META_KEY: json.dumps(meta)}), inputs)
+    write_bytes_atomic(Path(path), safetensors_bytes(tensors, metadata={META_KEY: json.dumps(meta)}), inputs)
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -59,10 +60,44 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str
         meta = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: its lrvq metadata is not valid JSON ({e})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: its lrvq metadata is nested too deeply to be a checkpoint's") from None
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: its lrvq metadata is not a JSON object")
+    unknown = sorted(k for k in tensors if not (k.startswith(TENSOR_PREFIXES) or k in TENSOR_NAMES))
+    if unknown:
+        raise ValueError(f"{path}: unknown tensor {unknown[0]!r}{f' and {len(unknown) - 1} more' if len(unknown) > 1 else ''} "
+                         f"(a checkpoint holds only {', '.join(p + '*' for p in TENSOR_PREFIXES)}, "
+                         f"{', '.join(TENSOR_NAMES)}): not an lrvq checkpoint, or altered")
     check_finite(tensors, path)
+    return tensors, _current(meta)
+
+
+def read_model_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """:func:`read_checkpoint` of a trained model's file (stage 1 or 2), its metadata checked:
+    a missing config or malformed dataset facts are one clear ValueError, before anything uses them."""
+    tensors, meta = read_checkpoint(path)
+    if not isinstance(meta.get("config"), dict):
+        raise ValueError(f"{path}: its metadata has no config (a mapping of sections): damaged or not lrvq's")
+    info_from_dict(meta.get("info"), path)
     return tensors, meta
+
+
+# The tensors a checkpoint may hold: weights, optimizer moments, RNG states, EMA weights.
+TENSOR_PREFIXES = ("model.", "optim.", "rng.", "ema.")
+TENSOR_NAMES = ("ema_n_averaged",)
+
+
+def _current(meta: dict[str, Any]) -> dict[str, Any]:
+    """Metadata as this version reads it. Configs may no longer ask for more reverse steps than
+    the diffusion has (``prior.sample_steps <= prior.steps``); a file with more is read with as
+    many as it has, which is what sampling used for it."""
+    prior = meta.get("config", {}).get("prior") if isinstance(meta.get("config"), dict) else None
+    if isinstance(prior, dict):
+        steps, sample = prior.get("steps", 100), prior.get("sample_steps")
+        if isinstance(steps, int) and isinstance(sample, int) and sample > steps:
+            prior["sample_steps"] = steps
+    return meta
 
 
 def check_finite(tensors: dict[str, torch.Tensor], source: str | Path) -> None:
@@ -76,8 +111,11 @@ def check_finite(tensors: dict[str, torch.Tensor], source: str | Path) -> None:
                          "the checkpoint is damaged or its training diverged")
 
 
-def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor], source: str | Path = "checkpoint") -> None:
-    """Copy ``model.*`` tensors into ``model``; weights of another architecture are a clear error."""
+def check_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor], source: str | Path = "checkpoint") -> None:
+    """Refuse ``model.*`` tensors that do not fit ``model`` exactly: a missing or extra name, a
+    shape, or a dtype (a float weight stored as float16, bfloat16 or float32 is fine; an integer
+    one is not, nor a buffer of another dtype). ``model`` may live on the ``meta`` device, so
+    this costs no memory whatever the config claims."""
     state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
@@ -89,14 +127,63 @@ def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor],
             f"{source}: its weights do not fit the model built from the config ({len(wrong)} of another size, "
             f"{len(missing)} missing, {len(unexpected)} extra, e.g. {example}): the checkpoint was trained "
             "with a different model config (d_model, layers, codebook, ...) or for another dataset")
-    model.load_state_dict(state)
+    for k in sorted(own):
+        have, want = state[k].dtype, own[k].dtype
+        ok = have in FLOAT_DTYPES if want.is_floating_point else have == want
+        if not ok:
+            raise ValueError(f"{source}: weight {k} is stored as {have}, the model needs {want}: the file was "
+                             "altered or not written by lrvq")
 
 
-def info_from_dict(d: dict[str, Any]) -> DatasetInfo:
-    """The dataset facts stored in a checkpoint's metadata, as a DatasetInfo."""
-    d = dict(d)
-    d["horizons"] = tuple(d["horizons"])
-    return DatasetInfo(**d)
+FLOAT_DTYPES = (torch.float32, torch.float16, torch.bfloat16)
+
+
+def load_model_weights(model: torch.nn.Module, tensors: dict[str, torch.Tensor], source: str | Path = "checkpoint") -> None:
+    """Copy ``model.*`` tensors into ``model`` after :func:`check_model_weights`."""
+    check_model_weights(model, tensors, source)
+    model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")})
+
+
+def build_checked(build, tensors: dict[str, torch.Tensor], source: str | Path) -> torch.nn.Module:
+    """``build()`` with the checkpoint's weights: first on the ``meta`` device (no memory), to
+    refuse metadata whose sizes do not fit the tensors (a small file claiming ``d_model=4096``
+    cannot make the real build allocate gigabytes), then for real."""
+    with torch.device("meta"):
+        skeleton = build()
+    check_model_weights(skeleton, tensors, source)
+    model = build()
+    load_model_weights(model, tensors, source)
+    return model
+
+
+_INFO_FIELDS = {"name": str, "unit": str, "step_seconds": float, "past_len": int, "future_len": int,
+                "horizons": list, "scale": float}
+
+
+def info_from_dict(d: Any, source: str | Path = "checkpoint") -> DatasetInfo:
+    """The dataset facts stored in a checkpoint's metadata, as a DatasetInfo; a missing field or
+    a value of the wrong type or range is a ValueError naming it."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: its metadata's info must be a mapping of dataset facts, got {type(d).__name__}")
+    unknown = sorted(set(d) - set(_INFO_FIELDS))
+    missing = sorted(set(_INFO_FIELDS) - set(d) - {"scale"})
+    if unknown or missing:
+        raise ValueError(f"{source}: its metadata's info has {'unknown' if unknown else 'no'} field "
+                         f"{(unknown or missing)[0]!r}")
+    try:
+        for key in ("name", "unit"):
+            if not isinstance(d[key], str):
+                raise ValueError(f"{key} must be a string, got {d[key]!r}")
+        horizons = d["horizons"]
+        if not isinstance(horizons, list) or not horizons:
+            raise ValueError(f"horizons must be a list of seconds, got {horizons!r}")
+        return DatasetInfo(
+            d["name"], checks.number("step_seconds", d["step_seconds"], 0, strict=True), d["unit"],
+            checks.integer("past_len", d["past_len"], 1), checks.integer("future_len", d["future_len"], 1),
+            tuple(checks.number("horizons", h, 0, strict=True) for h in horizons),
+            checks.number("scale", d.get("scale", 1.0), 0, strict=True))
+    except ValueError as e:
+        raise ValueError(f"{source}: its metadata's info: {e}") from None
 
 
 def dataset_family(spec: str) -> str:
@@ -110,7 +197,8 @@ def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow:
 
     A checkpoint records its dataset (``info.name``, ``config.data.dataset``) and unit
     (``info.unit``): an SDD model scores pixels, an ETH/UCY model metres. Scenes of the same
-    family (e.g. another ETH/UCY scene) are fine. ``allow`` turns the error into a warning.
+    family (e.g. another ETH/UCY scene) are fine, and so are one's own tracks (``csv:``) in the
+    checkpoint's unit. ``allow`` turns the error into a warning.
     ``unit``: the other dataset's unit when it is not a known spec (e.g. synthetic data).
     """
     import warnings
@@ -127,6 +215,8 @@ def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow:
             other = dataset_info(dataset).unit
         except Exception:  # an unreadable spec is reported by the data loader itself
             return
+    if dataset_family(dataset) == "csv" and other == trained_unit:
+        return  # one's own tracks, in the model's unit
     message = (f"{source} was trained on {trained} (unit {trained_unit}), not on {dataset} (unit {other}); its "
                "scores there would mix datasets" + ("" if trained_unit == other else " and units"))
     if not allow:
@@ -134,16 +224,25 @@ def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow:
     warnings.warn(message, stacklevel=2)
 
 
-def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, VQVAE]:
-    """Tensors, metadata and config of a checkpoint of ``stage``, with a fresh VQ-VAE of its
-    architecture (the weights are loaded by the caller, into whatever holds the VQ-VAE)."""
-    tensors, meta = read_checkpoint(path)
+def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, DatasetInfo]:
+    """Tensors, metadata, config and dataset facts of a checkpoint of ``stage``, the metadata
+    checked: a missing or malformed config or info is one clear ValueError."""
+    tensors, meta = read_model_checkpoint(path)
     if meta.get("stage") != stage:
         label = {"vqvae": "stage-1 (vqvae)", "prior": "stage-2 (prior)"}[stage]
         raise ValueError(f"{path}: not a {label} checkpoint (stage={meta.get('stage')!r})")
-    cfg = Config.from_dict(meta["config"])
-    info = info_from_dict(meta["info"])
-    return tensors, meta, cfg, VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
+    try:
+        cfg = Config.from_dict(meta["config"], source=f"{path}: its config")
+    except ConfigError as e:
+        raise ValueError(str(e)) from None
+    info = info_from_dict(meta.get("info"), path)
+    if stage == "prior":
+        meta["lambda_xi"] = checks.number(f"{path}: lambda_xi", meta.get("lambda_xi"), 0)
+    return tensors, meta, cfg, info
+
+
+def _vqvae(cfg: Config, info: DatasetInfo) -> VQVAE:
+    return VQVAE(cfg.model, info.past_len, info.future_len, cfg.model.scale or info.scale)
 
 
 def part_weights(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
@@ -191,15 +290,14 @@ def init_weights(module: torch.nn.Module, path: str | Path, part: str) -> dict[s
 def load_vqvae(path: str | Path, device: str = "cpu") -> tuple[VQVAE, dict[str, Any]]:
     """A trained VQ-VAE from a stage-1 checkpoint, in eval mode, and its metadata."""
     check_device(device, "device")
-    tensors, meta, _, model = read_stage(path, "vqvae")
-    load_model_weights(model, tensors, path)
+    tensors, meta, cfg, info = read_stage(path, "vqvae")
+    model = build_checked(lambda: _vqvae(cfg, info), tensors, path)
     return model.to(device).eval(), meta
 
 
 def load_forecaster(path: str | Path, device: str = "cpu") -> tuple[LRVQ, dict[str, Any]]:
     """A trained forecaster (VQ-VAE + prior) from a stage-2 checkpoint, in eval mode."""
     check_device(device, "device")
-    tensors, meta, cfg, vqvae = read_stage(path, "prior")
-    model = LRVQ(vqvae, cfg.prior, meta["lambda_xi"])
-    load_model_weights(model, tensors, path)
+    tensors, meta, cfg, info = read_stage(path, "prior")
+    model = build_checked(lambda: LRVQ(_vqvae(cfg, info), cfg.prior, meta["lambda_xi"]), tensors, path)
     return model.to(device).eval(), meta

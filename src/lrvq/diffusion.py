@@ -115,7 +115,7 @@ class MaskAndReplaceDiffusion:
         self.schedule = schedule
         T = self.steps
 
-        tau = torch.arange(T, dtype=torch.float64) / max(T - 1, 1)  # step 1 -> 0, step Psi -> 1
+        tau = torch.arange(T, dtype=torch.float64, device="cpu") / max(T - 1, 1)  # step 1 -> 0, step Psi -> 1
         if schedule == "linear":
             u = tau
         elif schedule == "cosine":
@@ -124,7 +124,7 @@ class MaskAndReplaceDiffusion:
             raise ValueError(f"unknown schedule {schedule!r} (linear | cosine)")
         att = att_1 + u * (att_T - att_1)
         ctt = ctt_1 + u * (ctt_T - ctt_1)
-        one = torch.ones(1, dtype=torch.float64)
+        one = torch.ones(1, dtype=torch.float64, device="cpu")
         self.alpha_bar = torch.cat([one, att])
         self.gamma_bar = torch.cat([0 * one, ctt])
         self.beta_bar = (1 - self.alpha_bar - self.gamma_bar).clamp_min(0.0)

@@ -18,13 +18,14 @@ are saved (``lrvq evaluate --resume`` and ``bench/rescore_all.py`` do).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from lrvq.files import atomic_write
+from lrvq.files import write_bytes_atomic
 from lrvq.metrics import MetricAccumulator
 
 FORMAT = "lrvq-evaluation-progress/1"
@@ -76,8 +77,9 @@ class EvaluationProgress:
             return False
         try:
             state = torch.load(self.path, weights_only=True)
-        except Exception as e:  # noqa: BLE001: a torn or foreign file, whatever torch raises
-            raise ValueError(f"{self.path}: not an lrvq evaluation progress file ({e}); "
+        except Exception:  # noqa: BLE001: a torn or foreign file, whatever torch raises (its
+            # message may advise weights_only=False, i.e. unpickling: never repeated here)
+            raise ValueError(f"{self.path}: not an lrvq evaluation progress file (it cannot be read as one); "
                              "delete it to start afresh") from None
         if not isinstance(state, dict) or state.get("format") != FORMAT:
             raise ValueError(f"{self.path}: not an lrvq evaluation progress file ({FORMAT}); delete it to start afresh")
@@ -110,5 +112,7 @@ class EvaluationProgress:
         }
         if generator is not None:
             state["generator"] = generator.get_state()
-        atomic_write(self.path, lambda tmp: torch.save(state, tmp))
+        data = io.BytesIO()
+        torch.save(state, data)
+        write_bytes_atomic(self.path, data.getvalue())
         self.cpus = cpus
