@@ -10,7 +10,7 @@ from lrvq.config import RANGES, Config, ConfigError
     ("train.epochs=true", r"train\.epochs expects an integer"),
     ("train.batch_size=0", r"train\.batch_size must be >= 1"),
     ("train.batch_size=2.5", r"train\.batch_size expects an integer"),
-    ("train.lr=0", r"train\.lr must be > 0"),
+    ("train.lr=0", r"train\.lr must be in \(0, 1\]"),
     ("train.betas=[0.5, 1.5]", r"train\.betas must be in \[0, 1\)"),
     ("train.betas=[0.5]", r"train\.betas must be two numbers"),
     ("train.seed=-1", r"train\.seed must be an integer in \[0, 2\^32\)"),

@@ -8,6 +8,7 @@ default, so a YAML file only lists what differs. Overrides use dotted keys, e.g.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,7 +113,7 @@ class PriorConfig:
     samples: int = 200  # N guesses per agent at evaluation
     k: int = 20  # K predictions kept
     select: str = "kmeans"  # kmeans | kmeans-scene | medoid-scene | uniform | none, or "kmeans,kmeans-scene"
-    sample_steps: int = 100  # reverse steps used at sampling (<= steps)
+    sample_steps: int | None = None  # reverse steps used at sampling (at most steps; None: steps)
     # the optimiser's lr schedule and weight averaging for stage 2 (as train.schedule, .warmup,
     # .ema for stage 1; "schedule" above is the diffusion's noise schedule)
     lr_schedule: str = "multistep"  # multistep (train.lr_milestones x train.lr_gamma) | cosine
@@ -167,7 +168,7 @@ class Config:
             if not path.is_file():
                 raise ConfigError(f"config file {path} not found")
             try:
-                data = yaml.safe_load(path.read_text())
+                data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
             except yaml.YAMLError as e:
                 raise ConfigError(f"{path}: not valid YAML: {_yaml_problem(e)}") from None
             except UnicodeDecodeError:
@@ -228,6 +229,9 @@ class Config:
         for key, rng in (("train.scale_range", self.train.scale_range), ("prior.scale_range", self.prior.scale_range)):
             if len(rng) != 2 or rng[0] > rng[1]:
                 raise ConfigError(f"config key {key} must be two numbers [low, high] with low <= high, got {rng!r}")
+        if self.prior.sample_steps is not None and self.prior.sample_steps > self.prior.steps:
+            raise ConfigError(f"config key prior.sample_steps ({self.prior.sample_steps}) must be <= prior.steps "
+                              f"({self.prior.steps}), the diffusion's steps")
         if self.prior.select != "none" and self.prior.k > self.prior.samples:
             raise ConfigError(f"config key prior.k ({self.prior.k}) must be <= prior.samples "
                               f"({self.prior.samples}) unless prior.select is none")
@@ -235,6 +239,21 @@ class Config:
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml's safe loader, refusing a key given twice in one mapping (yaml keeps the last one
+    silently, so a repeated section would replace the first)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (a key may appear once in a mapping)", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
 
 
 def _yaml_problem(e: Exception) -> str:
@@ -282,6 +301,8 @@ def _convert(dotted: str, annotation: Any, value: Any) -> Any:
                 raise bad("a number") from None
         if isinstance(value, bool) or not isinstance(value, _NUMBER):
             raise bad("a number")
+        if not math.isfinite(value):
+            raise bad("a finite number")
         return float(value)
     if base == "str":
         if not isinstance(value, str):
@@ -302,6 +323,7 @@ def _at_least(low: float) -> tuple:
 
 _POSITIVE = (lambda v: v > 0, "> 0")
 _FRACTION = (lambda v: 0 <= v < 1, "in [0, 1)")
+_LR = (lambda v: 0 < v <= 1, "in (0, 1] (an AdamW learning rate above 1 diverges)")
 _SEED = (lambda v: 0 <= v < 2**32, "an integer in [0, 2^32)")
 
 
@@ -339,7 +361,7 @@ RANGES: dict[str, tuple] = {
     "model.recon_loss": _one_of("mse", "l2"), "model.codebook_init": _one_of("random", "kmeans"),
     "train.schedule": _one_of("multistep", "cosine"), "train.warmup": _FRACTION,
     "train.min_lr": (lambda v: 0 <= v <= 1, "in [0, 1]"), "train.ema": _FRACTION,
-    "train.epochs": _at_least(1), "train.batch_size": _at_least(1), "train.lr": _POSITIVE,
+    "train.epochs": _at_least(1), "train.batch_size": _at_least(1), "train.lr": _LR,
     "train.betas": _FRACTION, "train.weight_decay": _at_least(0),
     "train.lr_milestones": (lambda v: 0 <= v <= 1, "fractions in [0, 1]"), "train.lr_gamma": _POSITIVE,
     "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.scale_range": _POSITIVE, "train.val_every": _at_least(1),
@@ -347,10 +369,10 @@ RANGES: dict[str, tuple] = {
     "train.device": (lambda v: v == "cpu" or v == "mps" or v == "cuda" or
                      (v.startswith("cuda:") and v[5:].isdigit()), "cpu, cuda, cuda:N or mps"),
     "train.out_dir": (lambda v: bool(v.strip()), "a folder path"),
-    "prior.steps": _at_least(1), "prior.schedule": _one_of("linear", "cosine"),
+    "prior.steps": (lambda v: 1 <= v <= 10000, "in [1, 10000]"), "prior.schedule": _one_of("linear", "cosine"),
     "prior.aux_weight": _at_least(0), "prior.context_dropout": _FRACTION, "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
     "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
-    "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _POSITIVE,
+    "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _LR,
     "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.scale_range": _POSITIVE, "prior.val_every": _at_least(1),
     "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _SELECTS,
     "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
