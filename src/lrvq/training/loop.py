@@ -34,7 +34,7 @@ from tqdm.auto import tqdm
 
 from lrvq.config import check_device
 from lrvq.data.augment import bucketed_order, rotate_scenes, scale_scenes
-from lrvq.files import lock_run_folder
+from lrvq.files import check_run_folder, lock_run_folder
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.training.checkpoint import (
     load_model_weights,
@@ -193,21 +193,48 @@ def _plain(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
-def resume_state(stage: Stage, out_dir: str | Path) -> dict[str, Any] | None:
+def data_fingerprint(fit_set: SceneSet, val_set: SceneSet) -> dict[str, Any]:
+    """What a run trains and selects on, by content: each split's scene count and a digest of
+    its scenes (which scenes, in which order, with which numbers; ``evaluation.resume``'s).
+    Recorded in every checkpoint, so a resumed run notices data that changed under its name
+    (a ``csv:`` file edited, another split of a shipped set)."""
+    from lrvq.evaluation.resume import scenes_digest
+
+    return {name: {"scenes": len(s), "digest": scenes_digest(s.scenes)}
+            for name, s in (("fit", fit_set), ("val", val_set))}
+
+
+def data_changes(saved_meta: dict[str, Any], fingerprint: dict[str, Any] | None) -> list[str]:
+    """``split: N scenes (digest) -> M scenes (digest)`` for each split whose data changed; none
+    when either side has no fingerprint (a checkpoint written before they were recorded)."""
+    saved = saved_meta.get("data_fingerprint")
+    if not isinstance(saved, dict) or fingerprint is None:
+        return []
+    out = []
+    for split, now in fingerprint.items():
+        old = saved.get(split)
+        if isinstance(old, dict) and old.get("digest") != now["digest"]:
+            out.append(f"the {split} data: {old.get('scenes')} scenes (digest {str(old.get('digest'))[:12]}) -> "
+                       f"{now['scenes']} scenes (digest {now['digest'][:12]})")
+    return out
+
+
+def resume_state(stage: Stage, out_dir: str | Path, fingerprint: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The training state of the run in ``out_dir`` (None when there is none), after checking
     that it is the same run: a changed model, data or training setting is an error naming the
-    keys (only :data:`SAFE_TO_CHANGE` may differ), so a resumed or "finished" run never mixes
-    two configs or compares the scores of two datasets."""
+    keys (only :data:`SAFE_TO_CHANGE` may differ), and so is data whose content changed
+    (``fingerprint``: :func:`data_fingerprint` of the splits now), so a resumed or "finished"
+    run never mixes two configs or compares the scores of two datasets."""
     last = Path(out_dir) / "last.safetensors"
     if not last.exists():
         return None
     meta = read_checkpoint(last)[1]
     if meta.get("stage") not in (None, stage.name):
         raise ValueError(f"{out_dir} holds a {meta.get('stage')} run, not a {stage.name} run")
-    changes = config_changes(meta, stage)
+    changes = config_changes(meta, stage) + data_changes(meta, fingerprint)
     if changes:
         raise ValueError(
-            f"{out_dir} holds a {stage.name} run with another config, so it cannot be resumed or "
+            f"{out_dir} holds a {stage.name} run with another config or data, so it cannot be resumed or "
             f"reused: {'; '.join(changes)}. Only {', '.join(sorted(SAFE_TO_CHANGE))} may change; "
             "choose another output folder for a new run")
     return meta["train_state"]
@@ -235,6 +262,7 @@ def train(
     if len(fit_set) == 0:
         raise ValueError("the training split is empty: nothing to train on")
     check_device(settings.device)
+    check_run_folder(out_dir, stage.inputs() if hasattr(stage, "inputs") else ())  # never onto a file it reads
     torch.set_num_threads(settings.threads)
     ddp = Distributed(settings.device)
     if not ddp.main:
@@ -259,8 +287,9 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
     start_epoch, best, best_epoch, step = 0, math.inf, -1, 0
     if last_path.exists() and not resume:
         raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another output folder")
+    fingerprint = data_fingerprint(fit_set, val_set)
     if resume and last_path.exists():
-        resume_state(stage, out_dir)  # same config, or an error naming what changed
+        resume_state(stage, out_dir, fingerprint)  # same config and data, or an error naming what changed
         tensors, meta = read_checkpoint(last_path)
         load_model_weights(model, tensors, last_path)
         load_optimizer_state(optimizer, tensors, meta)
@@ -313,6 +342,10 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             batch = rotate_scenes(fit_set.scenes.select(chunk), settings.rotation_deg, gen)
             batch = scale_scenes(batch, settings.scale_range, gen).to(ddp.device)
             loss, logs = stage.train_loss(net, batch, progress=step / total_steps)
+            if not math.isfinite(logs["loss"]):
+                raise ValueError(f"{stage.name}: the training loss became {logs['loss']} at epoch {epoch + 1}, step "
+                                 f"{step + 1} (lr {lr:.3g}): training diverged; lower the learning rate. "
+                                 f"{out_dir} keeps the checkpoints of the epochs before")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if settings.grad_clip:
@@ -341,11 +374,12 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             record.update({f"val_{k}": v for k, v in val.items()})
             if val[stage.select_key] < best:
                 best, best_epoch = val[stage.select_key], epoch + 1
-                save_checkpoint(best_path, scored, _meta(stage, epoch + 1, step, best, best_epoch, record))
+                save_checkpoint(best_path, scored, _meta(stage, epoch + 1, step, best, best_epoch, record, fingerprint))
         if ddp.main:
             extra = None if ema is None else {**{f"ema.{k}": v for k, v in ema.module.state_dict().items()},
                                               "ema_n_averaged": ema.n_averaged.detach().clone()}
-            save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record), optimizer, extra)
+            save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record, fingerprint),
+                            optimizer, extra)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
             if writer is not None:
@@ -359,12 +393,17 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             on_epoch_end(epoch + 1)
     if writer is not None:
         writer.close()
+    if ddp.main and not best_path.is_file():
+        raise ValueError(f"{stage.name}: no validation score was finite (val {stage.select_key}: {best}), so no "
+                         f"best checkpoint was written in {out_dir}; the training diverged or the val split is unusable")
     return {"best": best, "best_epoch": best_epoch, "epochs": settings.epochs, "seconds": time.time() - t_start,
             "best_path": str(best_path), "last_path": str(last_path)}
 
 
-def _meta(stage: Stage, epoch: int, step: int, best: float, best_epoch: int, record: dict) -> dict[str, Any]:
+def _meta(stage: Stage, epoch: int, step: int, best: float, best_epoch: int, record: dict,
+          fingerprint: dict[str, Any]) -> dict[str, Any]:
     meta = stage.meta()
+    meta["data_fingerprint"] = fingerprint
     meta["train_state"] = {"epoch": epoch, "step": step, "best": best, "best_epoch": best_epoch, "record": record}
     return meta
 

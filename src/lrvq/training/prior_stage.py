@@ -16,11 +16,13 @@ import torch
 
 from lrvq.checkpoints import check_dataset, load_vqvae
 from lrvq.config import Config
+from lrvq.data import dataset_files
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.prior import prior_metrics
 from lrvq.files import portable_path
 from lrvq.models.lrvq import LRVQ
 from lrvq.training.loop import LoopSettings, seed_everything
+from lrvq.weights import resolve_checkpoint
 
 
 class PriorStage:
@@ -47,6 +49,13 @@ class PriorStage:
 
             meta = init_weights(self.model.denoiser, init, "denoiser")
             self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
+        self.input_files = [Path(vqvae_path), *([resolve_checkpoint(str(init))] if init is not None else []),
+                            *dataset_files(cfg.data.dataset)]
+
+    def inputs(self) -> list[Path]:
+        """The files this run reads (--vqvae, --init, its dataset's CSV): the loop refuses a run
+        folder whose files would replace one of them."""
+        return list(self.input_files)
 
     def settings(self) -> LoopSettings:
         t, p = self.cfg.train, self.cfg.prior

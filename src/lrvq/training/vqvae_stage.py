@@ -14,12 +14,14 @@ from typing import Any
 import torch
 
 from lrvq.config import Config
+from lrvq.data import dataset_files
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation.reconstruction import reconstruction_metrics
 from lrvq.files import portable_path
 from lrvq.models.codebooks import lambda_xi as lambda_ramp
 from lrvq.models.vqvae import VQVAE
 from lrvq.training.loop import LoopSettings, seed_everything
+from lrvq.weights import resolve_checkpoint
 
 
 class VQVAEStage:
@@ -44,6 +46,13 @@ class VQVAEStage:
             meta = init_weights(self.model, init, "vqvae")
             self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
             self.init_lambda_xi = float(meta.get("lambda_xi", 1.0))
+        self.input_files = [*([resolve_checkpoint(str(init))] if init is not None else []),
+                            *dataset_files(cfg.data.dataset)]
+
+    def inputs(self) -> list[Path]:
+        """The files this run reads (its --init checkpoint, its dataset's CSV): the loop refuses a
+        run folder whose files would replace one of them."""
+        return list(self.input_files)
 
     def settings(self) -> LoopSettings:
         t = self.cfg.train
@@ -110,12 +119,29 @@ class VQVAEStage:
         """k-means initialisation of the codebook's static table from the first epoch's latents
         (``model.codebook_init=kmeans``) and re-seeding of the codewords nobody chose during the
         epoch onto random latents of its last batch (``model.reseed_dead``). Only the static
-        table ``e`` is touched (static and low-rank codebooks)."""
+        table ``e`` is touched (static and low-rank codebooks).
+
+        Under torchrun each rank sees its own latents: a codeword counts as used when any rank
+        chose it, rank 0 alone computes the new table, and it is broadcast to every rank, so the
+        ranks' codebooks stay equal."""
         self.reseeded = False
         table = getattr(model.codebook_module, "weight", None)
         z = getattr(self, "_latents", None)
         if table is None or z is None or len(z) == 0:
             return
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        if distributed and getattr(self, "_used", None) is not None:
+            used = self._used.to(torch.int32)
+            torch.distributed.all_reduce(used, op=torch.distributed.ReduceOp.MAX)
+            self._used = used.bool()
+        self._update_table(table, z)
+        if distributed and self.reseeded:  # every rank decides alike (pending init, used codes)
+            torch.distributed.broadcast(table.data, src=0)
+        self._used = None
+
+    def _update_table(self, table: torch.Tensor, z: torch.Tensor) -> None:
+        """The k-means initialisation or the dead-code re-seeding of :meth:`end_epoch`, from this
+        rank's latents (rank 0's win under torchrun)."""
         C = table.shape[0]
         if getattr(self, "_pending_init", False):
             from sklearn.cluster import KMeans
@@ -130,7 +156,6 @@ class VQVAEStage:
                 pick = torch.randint(0, len(z), (len(dead),))
                 table[dead] = z[pick].to(table.dtype)
                 self.reseeded = True
-        self._used = None
 
     def validate(self, model: torch.nn.Module, val_set: SceneSet, progress: float) -> dict[str, float]:
         self.lambda_xi = self.lambda_at(progress)
