@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -81,8 +82,8 @@ def test_evaluate_refuses_a_model_in_another_unit(fake_data, tmp_path, capsys):
             "--steps", "2", "--no-progress", "-o", str(out)]
     assert cli.main(args) == 2
     assert "not on toy (unit px)" in capsys.readouterr().err and not out.exists()
-    with pytest.warns(UserWarning, match="not on toy"):
-        assert cli.main(args + ["--allow-other-dataset"]) == 0
+    assert cli.main(args + ["--allow-other-dataset"]) == 0
+    assert re.search(r"^lrvq: warning: .*not on toy", capsys.readouterr().err, re.M)
     assert json.loads(out.read_text())["num_agents"] == 8
 
 

@@ -6,15 +6,21 @@ namespace, returning an exit code). Adding ``train``/``predict``/``plot``/``fit`
 decorated builder each; heavy work (reading data, models) stays inside handlers.
 
 User errors (bad data, bad arguments) print one ``lrvq: error: ...`` line on stderr and exit
-with code 2; set ``LRVQ_DEBUG=1`` to get the traceback instead.
+with code 2; set ``LRVQ_DEBUG=1`` to get the traceback instead. Warnings print as
+``lrvq: warning: ...`` lines. SIGTERM is handled like Ctrl-C (``lrvq: terminated``, exit code
+143), so temporary files are removed on the way out.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
+import signal
 import sys
+import threading
+import warnings
 from typing import Callable, Sequence
 
 from lrvq.config import HOLD_OUT_LOCATIONS
@@ -37,6 +43,24 @@ def command(name: str, help: str) -> Callable[[Builder], Builder]:
 
 class UsageError(Exception):
     """A user mistake detected by a handler (reported like an argparse error)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks (temporary files) run."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one ``lrvq: warning:`` line, without the frame (often torch's) they came from."""
+    print(f"lrvq: warning: {message}", file=sys.stderr)
+
+
+# OS errors that are the user's situation, not a bug: reported on one line like a user error
+_OS_USER_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.ENOENT,
+                   errno.ENOTDIR, errno.EISDIR, errno.ENAMETOOLONG}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -93,36 +117,28 @@ def _load(args: argparse.Namespace, split: str):
                         **({"hold_out": args.hold_out} if args.hold_out else {}))
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
+def _option(label: str, parse: Callable, check: Callable, **limits) -> Callable[[str], object]:
+    """An argparse type: the text parsed by ``parse`` (int or float), then checked by the same
+    :mod:`lrvq.checks` function the API applies to that argument (so the words are the same)."""
+
+    def convert(text: str):
+        from lrvq import checks
+
+        value = parse(text)  # not a number: argparse's "invalid <label> value"
+        try:
+            return getattr(checks, check)("", value, **limits)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e).strip()) from None
+
+    convert.__name__ = label  # argparse names the type in its messages
+    return convert
 
 
-_positive_int.__name__ = "positive int"  # argparse names the type in its messages
-
-
-def _temperature(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-_temperature.__name__ = "temperature"
+_positive_int = _option("positive int", int, "integer", low=1)
+_temperature = _option("temperature", float, "number", low=0, strict=True)
 TEMPERATURE_HELP = ("the prior's sampling temperature (x0 logits divided by it; default: the one chosen on "
                     "validation for a shipped model, else 1, the paper's)")
-
-
-def _time_weight(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
-    return value
-
-
-_time_weight.__name__ = "time weight"
+_time_weight = _option("time weight", float, "number", low=0)
 TIME_WEIGHT_HELP = ("per-agent k-means clusters with step t of T weighted by (t/T)**W (default: the W chosen on "
                     "validation for a shipped model, else 0, the paper's plain k-means)")
 
@@ -130,15 +146,7 @@ TIME_WEIGHT_HELP = ("per-agent k-means clusters with step t of T weighted by (t/
 KMEANS_RESTARTS_HELP = ("per-agent k-means runs, of which the lowest-inertia one is kept (default: the number chosen "
                         "on validation for a shipped model, else 1)")
 
-
-def _speed_cap(text: str) -> float:
-    value = float(text)
-    if not value > 0:  # inf allowed: no cap
-        raise argparse.ArgumentTypeError(f"must be a positive number (inf: no cap), got {text}")
-    return value
-
-
-_speed_cap.__name__ = "speed cap"
+_speed_cap = _option("speed cap", float, "number", low=0, strict=True, inf=True, note="inf: no cap")
 SPEED_CAP_HELP = ("a scene whose agents' mean observed step (data units per step) is longer is forecast shrunk to "
                   "it, the forecasts stretched back (default: the cap chosen on validation for a shipped model, "
                   "else none; inf: none)")
@@ -237,10 +245,12 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
 def _run_evaluate(args: argparse.Namespace) -> int:
     from lrvq.files import check_output
 
-    if args.output:
-        check_output(args.output)  # before the work: a bad -o fails now, not after the run
+    # before the work: a bad -o fails now, not after the run; and never onto a file it reads
+    inputs = _evaluate_inputs(args)
     if args.progress_file:
-        check_output(args.progress_file, [args.output] if args.output else (), what="progress file")
+        check_output(args.progress_file, inputs + ([args.output] if args.output else []), what="progress file")
+    if args.output:
+        check_output(args.output, inputs)
     if args.threads:
         import torch
 
@@ -278,6 +288,23 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_inputs(args: argparse.Namespace) -> list:
+    """The files ``lrvq evaluate`` reads: the checkpoint (and its run's files), the dataset's CSV
+    (the checkpoint's own when --dataset is not given)."""
+    from lrvq.data import dataset_files
+
+    files, dataset = [], args.dataset
+    if args.checkpoint:
+        from lrvq.checkpoints import read_model_checkpoint
+        from lrvq.weights import checkpoint_files, resolve_checkpoint
+
+        path = resolve_checkpoint(args.checkpoint)
+        files += checkpoint_files(path)
+        if dataset is None:
+            dataset = read_model_checkpoint(path)[1]["config"].get("data", {}).get("dataset")
+    return files + (dataset_files(dataset) if dataset else [])
+
+
 def _evaluate_baseline(args: argparse.Namespace):
     import lrvq
     from lrvq.data import limit_scenes
@@ -308,12 +335,12 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     :func:`lrvq.load` (temperature, time_weight, kmeans_restarts, speed_cap, guidance). ``resume``: a progress
     file (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
     import lrvq
-    from lrvq.checkpoints import read_checkpoint
+    from lrvq.checkpoints import read_model_checkpoint
     from lrvq.evaluation.model_report import load_split, reconstruction_report
     from lrvq.weights import resolve_checkpoint
 
     path = resolve_checkpoint(checkpoint)
-    _, meta = read_checkpoint(path)
+    _, meta = read_model_checkpoint(path)
     dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit,
                                  allow_other_dataset, checkpoint)
     if meta.get("stage") == "vqvae" or reconstruct:
@@ -408,13 +435,13 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
     """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked."""
     from pathlib import Path
 
-    from lrvq.training.loop import resume_state, train
+    from lrvq.training.loop import data_fingerprint, resume_state, train
 
     settings = stage.settings()
     last = Path(out) / "last.safetensors"
     if last.exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    state = resume_state(stage, out) if resume else None  # refuses a run of another config
+    state = resume_state(stage, out, data_fingerprint(fit, val)) if resume else None  # refuses another config or data
     if state is not None:
         if state["epoch"] >= settings.epochs:
             print(f"{stage.name}: {out} already finished {state['epoch']} epochs; kept")
@@ -447,6 +474,9 @@ def _run_train(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     out = Path(args.out or Path(cfg.train.out_dir) / args.stage)
+    if args.resume and not (out / "last.safetensors").is_file():
+        raise UsageError(f"--resume: {out} holds no run to continue (no last.safetensors there); "
+                         "leave out --resume to start a new run")
     info = dataset_info(cfg.data.dataset)
     # the stage is built (and a prior's VQ-VAE checked against the dataset) before the data
     # is read, so a mismatch is reported at once and without needing the data
@@ -484,8 +514,13 @@ def _run_fit(args: argparse.Namespace) -> int:
     from lrvq.data import dataset_info
     from lrvq.files import lock_run_folder
 
+    from lrvq.data import dataset_files
+    from lrvq.files import check_output
+
     cfg = _config(args)
     out = Path(args.out or cfg.train.out_dir)
+    if not args.no_test:
+        check_output(out / "results.json", dataset_files(cfg.data.dataset) + ([args.config] if args.config else []))
     fit, val = _fit_val(cfg)
     info = dataset_info(cfg.data.dataset)
     progress = not args.no_progress
@@ -506,7 +541,7 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
     results = checkpoint_results(
         s2["best_path"], dataset=cfg.data.dataset, split="test", data_dir=cfg.data.data_dir,
         val_fraction=cfg.data.val_fraction, split_seed=cfg.data.split_seed, k=p.k, samples=p.samples,
-        select=p.select, steps=args.steps or min(p.sample_steps, p.steps), limit=args.eval_limit, seed=cfg.train.seed,
+        select=p.select, steps=args.steps or p.sample_steps or p.steps, limit=args.eval_limit, seed=cfg.train.seed,
         device=cfg.train.device, progress=progress,
     )
     # prior.select may name several selections of one draw: the first goes to results.json,
@@ -547,12 +582,16 @@ def _run_predict(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.predict import forecast_csv
     from lrvq.files import check_output
+    from lrvq.weights import checkpoint_files, resolve_checkpoint
 
-    check_output(args.output, inputs=[args.input])
+    inputs = checkpoint_files(resolve_checkpoint(args.checkpoint))
+    check_output(args.output, inputs=[args.input, *inputs])
 
-    model = lrvq.load(args.checkpoint, **_sampler_overrides(args)).model
+    forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
+    model = forecaster.model
     table = forecast_csv(model, args.input, args.output, args.k, args.samples, args.select, args.steps,
-                         args.seed, args.all_windows, args.frame_step, progress=not args.no_progress)
+                         args.seed, args.all_windows, args.frame_step, progress=not args.no_progress,
+                         inputs=inputs, unit=forecaster.unit)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
     skipped = len(table.attrs.get("skipped", ()))
     print(f"{len(table)} rows ({agents} agent-windows x {args.k} samples x {model.vqvae.future_len} steps) -> {args.output}"
@@ -605,9 +644,16 @@ def _run_plot(args: argparse.Namespace) -> int:
     from lrvq.evaluation import plots
     from lrvq.files import check_output
 
+    from lrvq.data import dataset_files
+
     args.output = str(plots.png_path(args.output))
     specs = [_log_spec(item) for item in args.log or []]
-    check_output(args.output, inputs=[log for _, log in specs])
+    inputs = [log for _, log in specs] + (dataset_files(args.dataset) if args.dataset else [])
+    if args.checkpoint:
+        from lrvq.weights import checkpoint_files, resolve_checkpoint
+
+        inputs += checkpoint_files(resolve_checkpoint(args.checkpoint))
+    check_output(args.output, inputs=inputs)
     if specs:
         labels = [label for label, _ in specs]
         twice = sorted({label for label in labels if labels.count(label) > 1})
@@ -684,8 +730,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return 2
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
     except _user_errors() as e:
         if os.environ.get("LRVQ_DEBUG"):
             raise
@@ -695,9 +746,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. ``lrvq data info sdd | head``: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except OSError as e:
+        if e.errno not in _OS_USER_ERRNOS or os.environ.get("LRVQ_DEBUG"):
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"lrvq: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("lrvq: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("lrvq: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -110,7 +110,7 @@ def test_a_validated_guidance_is_read_and_refused_for_a_prior_without_a_null_mem
 @pytest.mark.parametrize("key, argument, chosen, default, other, bads, message", [
     ("kmeans_time_weight", "time_weight", 1.5, 0.0, 2.0, (-1.0, float("nan"), float("inf")),
      "time_weight must be a number >= 0"),
-    ("kmeans_restarts", "kmeans_restarts", 10, 1, 4, (0, -2, 1.5, True), "kmeans_restarts must be an integer >= 1"),
+    ("kmeans_restarts", "kmeans_restarts", 10, 1, 4, (0, -2, 1.5, True), "kmeans_restarts must be a positive integer"),
 ])
 def test_a_validated_kmeans_knob_is_applied_by_load_and_can_be_overridden(tmp_path, monkeypatch, key, argument,
                                                                         chosen, default, other, bads, message):

@@ -91,6 +91,13 @@ def dataset_info(spec: str, **reader_options: Any) -> DatasetInfo:
     return _INFO[kind]
 
 
+def dataset_files(spec: str) -> list[Path]:
+    """The user files a dataset spec reads (``csv:<path>``: that CSV; none for the shipped sets),
+    which no output of a command reading it may replace."""
+    kind, _, arg = str(spec).partition(":")
+    return [Path(arg).expanduser()] if kind.strip().lower() == "csv" and arg else []
+
+
 def _sports_file(kind: str, root: Path, source: str) -> Path:
     """The npz file of one published split of nfl, nba or nba-cle."""
     if kind == "nfl":

@@ -44,17 +44,49 @@ def validated_sample_steps(checkpoint: str | Path) -> int | None:
 
 
 def resolve_checkpoint(name_or_path: str) -> Path:
-    """A checkpoint file: an existing path, or the name of a shipped model (e.g. ``sdd``)."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    if path.is_dir() and (path / "best.safetensors").is_file():
-        return path / "best.safetensors"
-    named = WEIGHTS_DIR / f"{name_or_path}.safetensors"
-    if named.is_file():
-        return named
+    """A checkpoint file: an existing file, a run folder's ``best.safetensors``, or the name of a
+    shipped model (one of :func:`shipped`, e.g. ``sdd``; never a path out of the weights folder).
+
+    A local file or folder named like a shipped model is used, with a warning that it shadows
+    the shipped one. A name that is none of these is a ``FileNotFoundError`` saying what was tried.
+    """
+    import warnings
+
+    text = str(name_or_path)
+    path = Path(text)
+    is_shipped = text in shipped()
+    local = path if path.is_file() else path / "best.safetensors" if (path / "best.safetensors").is_file() else None
+    if local is not None:
+        if is_shipped:
+            warnings.warn(f"{text!r} names the local {'file' if local == path else 'run folder'} {local}, which "
+                          f"shadows the shipped model {text!r}; using the local one (give "
+                          f"{WEIGHTS_DIR / (text + '.safetensors')} for the shipped model)", stacklevel=2)
+        return local
+    if is_shipped:
+        return WEIGHTS_DIR / f"{text}.safetensors"
+    if path.is_dir():
+        tried = f"{text} is a folder without best.safetensors (not a finished run folder)"
+    elif path.exists():
+        tried = f"{text} is not a regular file"
+    else:
+        tried = f"no file or folder {text} exists"
     names = ", ".join(shipped()) or "none yet"
-    raise FileNotFoundError(f"checkpoint {name_or_path!r} is neither a file nor a shipped model (shipped: {names})")
+    raise FileNotFoundError(f"checkpoint {text!r}: {tried}, and it is not the name of a shipped model "
+                            f"(shipped: {names})")
+
+
+def checkpoint_files(path: str | Path) -> list[Path]:
+    """The files a command that reads the checkpoint ``path`` must never overwrite: the file,
+    and when it lies in a run folder, that run's own files (its resume state, best checkpoint,
+    their JSON and the log)."""
+    from lrvq.files import RUN_FILES
+
+    path = Path(path)
+    folder = path.parent
+    files = [path]
+    if path.name in RUN_FILES:
+        files += [folder / name for name in RUN_FILES if name != path.name]
+    return files
 
 
 def export_checkpoint(source: str | Path, target: str | Path, half: bool = True, stage: str | None = None) -> Path:
@@ -73,7 +105,8 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     if stage not in (None, "vqvae", "prior"):
         raise ValueError(f"stage must be vqvae or prior, not {stage!r}")
     source_path = resolve_checkpoint(str(source))
-    check_output(target, inputs=[source_path])  # never strip a checkpoint in place
+    inputs = checkpoint_files(source_path)
+    check_output(target, inputs=inputs)  # never strip a checkpoint (or its run's resume state) in place
     tensors, meta = read_checkpoint(source_path)
     model = {k: v for k, v in tensors.items() if k.startswith("model.")}
     if not model:
@@ -95,5 +128,5 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     if stage == "vqvae" and have == "prior":
         meta["exported"]["stage_of"] = "prior"  # stage 1 taken out of a forecaster file
     target = Path(target)
-    write_tensors(target, model, meta, inputs=(source_path,))
+    write_tensors(target, model, meta, inputs=inputs)
     return target
