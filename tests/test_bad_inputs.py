@@ -22,7 +22,6 @@ import json
 import os
 import re
 import shutil
-import signal
 import stat
 import subprocess
 import sys
@@ -853,3 +852,13 @@ def test_a_diverged_training_stops_with_an_error(w, tmp_path):
     stage = Diverging(cfg, fit.info)
     with pytest.raises(ValueError, match=r"the training loss became nan at epoch 1, step 1 .* lower the learning rate"):
         train(stage, stage.settings(), fit, val, tmp_path / "run", progress_bar=False)
+
+
+def test_library_warnings_name_the_callers_line(w, forecaster, tmp_path):
+    """U1 in Python: forecast_csv's warning points at the caller, not at torch's _contextlib."""
+    from lrvq.evaluation.predict import forecast_csv
+
+    with pytest.warns(UserWarning, match="got no forecast") as caught:
+        forecast_csv(forecaster.model, _gappy_tracks(w), tmp_path / "g.csv", k=2, num_samples=4, frame_step=1,
+                     progress=False)
+    assert [Path(c.filename).name for c in caught] == ["test_bad_inputs.py"]

@@ -75,7 +75,6 @@ def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
     return np.sort(order[last_of_scene])
 
 
-@torch.no_grad()
 def forecast_csv(
     model,
     input_path: str | Path,
@@ -114,27 +113,28 @@ def forecast_csv(
     rngs = SceneRNG.from_keys(seed, keys)
     T = vq.future_len
     parts = []
-    for start in tqdm(range(0, len(chosen), batch_size), desc="forecast", disable=not progress):
-        idx = chosen[start : start + batch_size]
-        gen = rngs.subset(range(start, start + len(idx)))
-        batch = scenes.scenes.select(torch.from_numpy(idx))
-        pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
-        b, a = batch.agent_mask.nonzero(as_tuple=True)
-        win = idx[b.numpy()]
-        xy = pred[b, a].double().numpy() + meta.origin[win][:, None, None, :]  # (n, K, T, 2), absolute
-        end = meta.start_frame[win] + (vq.past_len - 1) * meta.frame_step
-        n = len(win)
-        parts.append(pd.DataFrame({
-            "scene": np.repeat(meta.scene[win], k * T),
-            "agent_id": np.repeat(meta.agent_ids[win, a.numpy()], k * T),
-            "obs_end_frame": np.repeat(end, k * T),
-            "sample": np.tile(np.repeat(np.arange(k), T), n),
-            "step": np.tile(np.arange(1, T + 1), n * k),
-            "frame": (np.repeat(end, k * T) + np.tile(np.arange(1, T + 1), n * k) * meta.frame_step),
-            "x": xy[..., 0].reshape(-1),
-            "y": xy[..., 1].reshape(-1),
-            "coherent": np.full(n * k * T, coherent),
-        }))
+    with torch.no_grad():  # not a decorator: the warnings below then name the caller's line
+        for start in tqdm(range(0, len(chosen), batch_size), desc="forecast", disable=not progress):
+            idx = chosen[start : start + batch_size]
+            gen = rngs.subset(range(start, start + len(idx)))
+            batch = scenes.scenes.select(torch.from_numpy(idx))
+            pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
+            b, a = batch.agent_mask.nonzero(as_tuple=True)
+            win = idx[b.numpy()]
+            xy = pred[b, a].double().numpy() + meta.origin[win][:, None, None, :]  # (n, K, T, 2), absolute
+            end = meta.start_frame[win] + (vq.past_len - 1) * meta.frame_step
+            n = len(win)
+            parts.append(pd.DataFrame({
+                "scene": np.repeat(meta.scene[win], k * T),
+                "agent_id": np.repeat(meta.agent_ids[win, a.numpy()], k * T),
+                "obs_end_frame": np.repeat(end, k * T),
+                "sample": np.tile(np.repeat(np.arange(k), T), n),
+                "step": np.tile(np.arange(1, T + 1), n * k),
+                "frame": (np.repeat(end, k * T) + np.tile(np.arange(1, T + 1), n * k) * meta.frame_step),
+                "x": xy[..., 0].reshape(-1),
+                "y": xy[..., 1].reshape(-1),
+                "coherent": np.full(n * k * T, coherent),
+            }))
     table = pd.concat(parts, ignore_index=True)
     skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)
     table.attrs["skipped"] = skipped
