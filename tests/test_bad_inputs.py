@@ -862,3 +862,23 @@ def test_library_warnings_name_the_callers_line(w, forecaster, tmp_path):
         forecast_csv(forecaster.model, _gappy_tracks(w), tmp_path / "g.csv", k=2, num_samples=4, frame_step=1,
                      progress=False)
     assert [Path(c.filename).name for c in caught] == ["test_bad_inputs.py"]
+
+
+def test_a_run_without_a_finite_validation_score_says_so(w, tmp_path):
+    """S4: a NaN validation score never becomes "best": the run ends with an error, not a
+    best.safetensors it announces and never wrote."""
+    from lrvq.data import load_dataset
+    from lrvq.training.loop import train
+    from lrvq.training.vqvae_stage import VQVAEStage
+    from tests.synthetic import tiny_config
+
+    class NanValidation(VQVAEStage):
+        def validate(self, model, val_set, progress):
+            return {**super().validate(model, val_set, progress), "recon_ade": float("nan")}
+
+    cfg = tiny_config(f"data.dataset=csv:{w.csv}", "train.epochs=1")
+    fit, val = (load_dataset(f"csv:{w.csv}", split) for split in ("fit", "val"))
+    stage = NanValidation(cfg, fit.info)
+    with pytest.raises(ValueError, match=r"no validation score was finite .* no best checkpoint was written"):
+        train(stage, stage.settings(), fit, val, tmp_path / "run", progress_bar=False)
+    assert not (tmp_path / "run" / "best.safetensors").exists()

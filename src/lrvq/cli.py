@@ -300,7 +300,8 @@ def _evaluate_inputs(args: argparse.Namespace) -> list:
         path = resolve_checkpoint(args.checkpoint)
         files += checkpoint_files(path)
         if dataset is None:
-            dataset = read_model_checkpoint(path)[1]["config"].get("data", {}).get("dataset")
+            data = read_model_checkpoint(path)[1]["config"].get("data")
+            dataset = data.get("dataset") if isinstance(data, dict) else None
     return files + (dataset_files(dataset) if dataset else [])
 
 
