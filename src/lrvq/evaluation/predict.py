@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -61,6 +62,12 @@ def skipped_agents(meta, chosen: np.ndarray, past_len: int, all_windows: bool) -
     return pd.DataFrame(rows, columns=["scene", "agent_id", "reason"])
 
 
+def skipped_message(input_path, skipped: pd.DataFrame) -> str:
+    """The warning naming every skipped agent, one per line, with its scene and reason."""
+    lines = [f"  {a!r}{f' (scene {sc!r})' if sc else ''}: {r}" for sc, a, r in skipped.itertuples(index=False)]
+    return f"{input_path}: {len(skipped)} agent(s) got no forecast:\n" + "\n".join(lines)
+
+
 def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
     """Index of the window with the largest start frame of each scene value."""
     order = np.lexsort((start_frame, scene))
@@ -68,7 +75,6 @@ def latest_windows(scene: np.ndarray, start_frame: np.ndarray) -> np.ndarray:
     return np.sort(order[last_of_scene])
 
 
-@torch.no_grad()
 def forecast_csv(
     model,
     input_path: str | Path,
@@ -82,46 +88,57 @@ def forecast_csv(
     frame_step: int | None = None,
     batch_size: int = 64,
     progress: bool = True,
+    inputs: Sequence[str | Path] = (),
+    unit: str | None = None,
 ) -> pd.DataFrame:
-    check_output(output_path, inputs=[input_path])  # before any work; never overwrite the input
+    """Forecast the tracks of ``input_path`` into ``output_path`` (see the module's text).
+    ``inputs``: other files the command reads (its checkpoint), which the output may not replace.
+    ``unit``: the model's unit; a CSV is read as metres, so a model of another unit (SDD's
+    pixels) is warned about."""
+    inputs = [input_path, *inputs]
+    check_output(output_path, inputs=inputs)  # before any work; never overwrite an input
     vq = model.vqvae
     coherent = is_scene_coherent(select)
     windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
     scenes, meta = windows.scenes, windows.meta
+    if unit is not None and unit != scenes.info.unit:
+        warnings.warn(f"{input_path}: tracks CSVs are read as {scenes.info.unit!r}, but this model forecasts "
+                      f"{unit!r} (it was trained on data in {unit}): its forecasts of these tracks are unlikely "
+                      "to mean anything unless the CSV's coordinates are in the model's unit", stacklevel=2)
     chosen = np.arange(len(scenes)) if all_windows else latest_windows(meta.scene, meta.start_frame)
+    model.check_memory(scenes.scenes.agent_mask[torch.from_numpy(chosen)], k if select == "none" else num_samples)
     # one generator per window, keyed by its scene label and first frame: forecasts do not
     # depend on the row order of the file or on batch_size
     keys = [f"{sc}|{f}" for sc, f in zip(meta.scene[chosen], meta.start_frame[chosen])]
     rngs = SceneRNG.from_keys(seed, keys)
     T = vq.future_len
     parts = []
-    for start in tqdm(range(0, len(chosen), batch_size), desc="forecast", disable=not progress):
-        idx = chosen[start : start + batch_size]
-        gen = rngs.subset(range(start, start + len(idx)))
-        batch = scenes.scenes.select(torch.from_numpy(idx))
-        pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
-        b, a = batch.agent_mask.nonzero(as_tuple=True)
-        win = idx[b.numpy()]
-        xy = pred[b, a].double().numpy() + meta.origin[win][:, None, None, :]  # (n, K, T, 2), absolute
-        end = meta.start_frame[win] + (vq.past_len - 1) * meta.frame_step
-        n = len(win)
-        parts.append(pd.DataFrame({
-            "scene": np.repeat(meta.scene[win], k * T),
-            "agent_id": np.repeat(meta.agent_ids[win, a.numpy()], k * T),
-            "obs_end_frame": np.repeat(end, k * T),
-            "sample": np.tile(np.repeat(np.arange(k), T), n),
-            "step": np.tile(np.arange(1, T + 1), n * k),
-            "frame": (np.repeat(end, k * T) + np.tile(np.arange(1, T + 1), n * k) * meta.frame_step),
-            "x": xy[..., 0].reshape(-1),
-            "y": xy[..., 1].reshape(-1),
-            "coherent": np.full(n * k * T, coherent),
-        }))
+    with torch.no_grad():  # not a decorator: the warnings below then name the caller's line
+        for start in tqdm(range(0, len(chosen), batch_size), desc="forecast", disable=not progress):
+            idx = chosen[start : start + batch_size]
+            gen = rngs.subset(range(start, start + len(idx)))
+            batch = scenes.scenes.select(torch.from_numpy(idx))
+            pred = model.forecast(batch.past, batch.agent_mask, k, num_samples, select, steps, gen)  # (B,A,K,T,2)
+            b, a = batch.agent_mask.nonzero(as_tuple=True)
+            win = idx[b.numpy()]
+            xy = pred[b, a].double().numpy() + meta.origin[win][:, None, None, :]  # (n, K, T, 2), absolute
+            end = meta.start_frame[win] + (vq.past_len - 1) * meta.frame_step
+            n = len(win)
+            parts.append(pd.DataFrame({
+                "scene": np.repeat(meta.scene[win], k * T),
+                "agent_id": np.repeat(meta.agent_ids[win, a.numpy()], k * T),
+                "obs_end_frame": np.repeat(end, k * T),
+                "sample": np.tile(np.repeat(np.arange(k), T), n),
+                "step": np.tile(np.arange(1, T + 1), n * k),
+                "frame": (np.repeat(end, k * T) + np.tile(np.arange(1, T + 1), n * k) * meta.frame_step),
+                "x": xy[..., 0].reshape(-1),
+                "y": xy[..., 1].reshape(-1),
+                "coherent": np.full(n * k * T, coherent),
+            }))
     table = pd.concat(parts, ignore_index=True)
     skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)
     table.attrs["skipped"] = skipped
     if len(skipped):
-        shown = "; ".join(f"{a!r}{f' (scene {s!r})' if s else ''}: {r}" for s, a, r in skipped.head(5).itertuples(index=False))
-        more = f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""
-        warnings.warn(f"{input_path}: {len(skipped)} agent(s) got no forecast: {shown}{more}", stacklevel=2)
-    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=[input_path])
+        warnings.warn(skipped_message(input_path, skipped), stacklevel=2)
+    atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=inputs)
     return table

@@ -165,9 +165,17 @@ class ReducerStage:
                          "guidance": self.model.guidance, "speed_cap": self.model.speed_cap,
                          "kmeans_time_weight": self.model.kmeans_time_weight,
                          "kmeans_restarts": self.model.kmeans_restarts}
+        from lrvq.data import dataset_files
+
+        self.input_files = [Path(resolved), *dataset_files(own.data.dataset)]
         self.fit_bank: GuessBank | None = None
         self.val_bank: GuessBank | None = None
         self.shift: dict[str, float] = {}
+
+    def inputs(self) -> list[Path]:
+        """The files this run reads (the forecaster, its dataset's CSV): the loop refuses a run
+        folder whose files would replace one of them."""
+        return list(self.input_files)
 
     def datasets(self) -> tuple[SceneSet, SceneSet]:
         """The forecaster's own fit and validation splits (its data settings)."""
