@@ -458,6 +458,8 @@ class ForecastPredictor:
         if not self.selects:
             raise ValueError("give at least one selection method")
         self.coherence = {m: is_scene_coherent(m) for m in self.selects}
+        if model.reducer is None and {"learned", "learned-scene"} & set(self.selects):
+            model.reduce_learned(None, None, None, 0)  # the error that says how to get a reducer
         self.select = self.selects[0] if len(self.selects) == 1 else ",".join(self.selects)
         self.name = f"lrvq {num_samples}->K {self.select}" if self.selects != ("none",) else "lrvq N=K"
 
