@@ -129,7 +129,7 @@ class ReducerConfig:
     """Stage 3, the learned N -> K reducer (lrvq.models.reducer; ``lrvq train reducer``)."""
 
     design: str = "refine"  # refine (k-means centroids + learned residuals) | attend (K queries over the guesses) | context (no guesses)
-    scene: bool = True  # also learn the scene-coherent reduction (select learned-scene; design refine only)
+    scene: bool = True  # also learn the scene-coherent reduction (select learned-scene; not with design context)
     k: int = 20  # K forecasts
     samples: int = 200  # N guesses per agent drawn for training and validation
     min_samples: int = 20  # each training batch reduces a random N' in [min_samples, samples] of them
@@ -262,9 +262,9 @@ class Config:
         if not r.min_samples <= r.samples or r.k > r.min_samples:
             raise ConfigError(f"config keys reducer.k <= reducer.min_samples <= reducer.samples must hold, got "
                               f"{r.k}, {r.min_samples}, {r.samples}")
-        if r.scene and r.design != "refine":
-            raise ConfigError(f"config key reducer.scene=true needs reducer.design=refine (the joint reduction refines "
-                              f"scene k-means centroids), got design {r.design!r}; set reducer.scene=false")
+        if r.scene and r.design == "context":
+            raise ConfigError("config key reducer.scene=true needs the guesses (the joint reduction refines the scene "
+                              "k-means centroids of the guesses), but reducer.design=context sees none; set reducer.scene=false")
         if self.prior.sample_steps is not None and self.prior.sample_steps > self.prior.steps:
             raise ConfigError(f"config key prior.sample_steps ({self.prior.sample_steps}) must be <= prior.steps "
                               f"({self.prior.steps}), the diffusion's steps")

@@ -122,12 +122,26 @@ def test_untrained_refiner_returns_its_centroids():
     cent = guesses[:, :4]
     with torch.no_grad():
         assert torch.allclose(red(guesses, past, torch.randn(2, 6), cent), cent, atol=1e-5)
+    with pytest.raises(ValueError, match="per agent only"):
+        red(guesses, past, torch.randn(2, 6), cent, scene=True)
+
+
+def test_joint_queries_of_an_attend_reducer_start_at_the_scene_centroids():
+    cfg = Config.load(None, ["reducer.design=attend", "reducer.k=4", "reducer.d_model=16", "reducer.heads=2",
+                             "reducer.mlp_dim=16", "reducer.layers=1", "reducer.min_samples=4"]).reducer
+    red = Reducer(cfg, past_len=3, future_len=5, context_dim=6, scale=2.0).eval()
+    guesses, past, ctx = torch.randn(2, 7, 5, 2), torch.randn(2, 3, 2), torch.randn(2, 6)
+    cent = guesses[:, :4]
+    with torch.no_grad():
+        assert torch.allclose(red(guesses, past, ctx, cent, scene=True), cent, atol=1e-5)
+        assert not torch.allclose(red(guesses, past, ctx), cent, atol=1e-2)  # per agent: its own trajectories
 
 
 def test_config_refuses_scene_reduction_without_centroids():
     from lrvq.config import ConfigError
 
     with pytest.raises(ConfigError, match="reducer.scene"):
-        Config.load(None, ["reducer.design=attend"])
+        Config.load(None, ["reducer.design=context"])
+    Config.load(None, ["reducer.design=attend"])  # joint queries refine scene centroids with their own head
     with pytest.raises(ConfigError, match="reducer.k"):
         Config.load(None, ["reducer.k=30"])  # K above min_samples (20)

@@ -16,8 +16,9 @@ context and each becomes one forecast. Three designs share this module (``Reduce
 Everything happens in each agent's own frame (origin at its last observed position, x axis along
 its observed heading, lengths divided by the model's coordinate scale), so the network is
 invariant to where and which way a scene lies. ``scene=True`` marks joint queries (the K
-scene-level k-means centroids of a scene's joint guesses, refined for the scene-level minimum):
-one learned offset tells the decoder which objective its queries serve.
+scene-level k-means centroids of a scene's joint guesses, refined for the scene-level minimum,
+with a residual head of their own, for the ``refine`` and ``attend`` designs): one learned offset
+tells the decoder which objective its queries serve.
 """
 
 from __future__ import annotations
@@ -77,12 +78,17 @@ class Reducer(nn.Module):
         self.decoder = nn.TransformerDecoder(layer, cfg.layers)
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, future_len * 2)
-        if self.design == "refine":  # residuals start at zero: the untrained refiner is k-means
-            nn.init.zeros_(self.head.weight)
-            nn.init.zeros_(self.head.bias)
+        # the joint (scene-level) queries always refine the scene k-means centroids: their own
+        # residual head, so that an attend reducer's per-agent head can make whole trajectories
+        self.scene_head = nn.Linear(d, future_len * 2) if cfg.scene else None
+        for head in (self.head if self.design == "refine" else None, self.scene_head):
+            if head is not None:  # residuals start at zero: the untrained refiner is k-means
+                nn.init.zeros_(head.weight)
+                nn.init.zeros_(head.bias)
 
     @property
     def uses_centroids(self) -> bool:
+        """Whether its per-agent forecasts start from the per-agent k-means centroids."""
         return self.design == "refine"
 
     def forward(self, guesses: Tensor, past: Tensor, context: Tensor, centroids: Tensor | None = None,
@@ -106,7 +112,10 @@ class Reducer(nn.Module):
         memory = ctx[:, None]
         if self.design != "context":
             memory = torch.cat([memory, self.guess_in(g.reshape(P, N, -1))], 1)  # (P, 1 + N, d)
-        out = self.head(self.norm(self.decoder(queries, memory))).view(P, -1, T, 2)
+        if scene and self.scene_head is None:
+            raise ValueError("this reducer was trained per agent only (reducer.scene=false): no joint queries")
+        head = self.scene_head if scene else self.head
+        out = head(self.norm(self.decoder(queries, memory))).view(P, -1, T, 2)
         if c is not None:
             out = c + out
         return from_frame(out, origin, rot, self.scale)
