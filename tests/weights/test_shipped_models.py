@@ -170,3 +170,18 @@ def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_
                                     allow_other_dataset=True)
     assert runs[0].extra["params"]["kmeans_time_weight"] == 0.5
     assert "kmeans_time_weight" not in runs[1].extra["params"]
+
+
+def test_a_validated_reduction_and_number_of_guesses_are_the_defaults(tmp_path, monkeypatch):
+    """"select" and "samples" in the validation table become the shipped model's defaults of
+    predict / evaluate (the learned reducer where validation chose it); the others keep kmeans, 200."""
+    import lrvq
+
+    weights = _shipped_pair(tmp_path, monkeypatch, {"steps": 3, "select": "kmeans-scene", "samples": 50})
+    assert weights.validated_sampling(tmp_path / "a.safetensors") == {"steps": 3, "select": "kmeans-scene",
+                                                                       "samples": 50}
+    a, b = lrvq.load("a"), lrvq.load("b")
+    assert (a.default_select, a.default_samples) == ("kmeans-scene", 50)
+    assert a.predictor().params()["select"] == "kmeans-scene" and a.predictor().params()["samples"] == 50
+    has_reducer = b.model.reducer is not None  # a shipped file with a reducer defaults to it unless told
+    assert (b.default_select, b.default_samples) == ("learned" if has_reducer else "kmeans", 200)
