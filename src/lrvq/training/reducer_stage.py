@@ -153,8 +153,8 @@ class ReducerStage:
         own = Config.from_dict(base["config"])
         own.reducer, own.train.seed, own.train.threads, own.train.device = (
             cfg.reducer, cfg.train.seed, cfg.train.threads, cfg.train.device)
-        if cfg.data.data_dir:
-            own.data.data_dir = cfg.data.data_dir
+        # where to read the data this time (--data-dir): not recorded, so a file names no folder of this machine
+        self.data_dir = cfg.data.data_dir or own.data.data_dir
         self.cfg, self.base_meta = own, base
         self.info = info_from_dict(base["info"])
         self.model = fc.model
@@ -182,7 +182,7 @@ class ReducerStage:
         from lrvq.data import load_dataset
 
         d = self.cfg.data
-        kw = dict(data_dir=d.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed, val_by=d.val_by,
+        kw = dict(data_dir=self.data_dir, val_fraction=d.val_fraction, split_seed=d.split_seed, val_by=d.val_by,
                   **d.reader_options())
         return load_dataset(d.dataset, "fit", **kw), load_dataset(d.dataset, "val", **kw)
 
