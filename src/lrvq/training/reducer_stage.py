@@ -81,7 +81,8 @@ class GuessBank:
 def cached_guesses(folder: Path, model: LRVQ, scenes: SceneSet, samples: int, steps: int | None, seed: int,
                    key: dict[str, Any], desc: str) -> torch.Tensor:
     """:func:`draw_guesses` chunk by chunk into ``folder``, reusing every chunk drawn before with
-    the same ``key`` (forecaster, sampler settings, seed, scenes); a changed key redraws."""
+    the same ``key`` (the sampling networks' weights, sampler settings, seed, scenes); a changed
+    key redraws."""
     folder.mkdir(parents=True, exist_ok=True)
     key = {**key, "samples": samples, "seed": seed, "scene_ids": scenes.scenes.scene_ids.tolist()}
     key_file = folder / "key.json"
@@ -192,7 +193,11 @@ class ReducerStage:
         r, seed = self.cfg.reducer, self.cfg.train.seed
         fit = first_agents(fit, r.max_fit_agents, seed)
         val = first_agents(val, r.max_val_agents, seed + 1)
-        key = {"forecaster_sha256": self.forecaster_sha256, **self.sampling}
+        # the guesses depend on the sampling networks and settings only, not on any reducer the file holds
+        from lrvq.evaluation.resume import weights_digest
+
+        key = {"sampler_weights": f"{weights_digest(self.model.vqvae)}/{weights_digest(self.model.denoiser)}",
+               **self.sampling}
         folder = Path(out_dir) / "guesses"
         torch.set_num_threads(self.cfg.train.threads)
         model = self.model
