@@ -211,7 +211,8 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     first = load(f"{key}_lrvq_kmeans")
     subset = bool(first and first["extra"].get("limit"))
     base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
-    for label, name in (("lrvq, 200 -> 20 k-means (per agent)", f"{key}_lrvq_kmeans"),
+    for label, name in (("lrvq, 200 -> 20 learned reducer (per agent)", f"{key}_lrvq_learned"),
+                        ("lrvq, 200 -> 20 k-means (per agent; the paper's protocol)", f"{key}_lrvq_kmeans"),
                         ("lrvq, 200 -> 20 scene k-means", f"{key}_lrvq_kmeans-scene"),
                         ("lrvq, 200 -> 20 scene medoids", f"{key}_lrvq_medoid-scene"),
                         ("lrvq, 20 uniform of 200", f"{key}_lrvq_uniform"),
@@ -242,6 +243,11 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
                   "| method | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---" * (len(horizons) + 1) + "|"]
         lines += [f"| {label} | " + " | ".join(cells(r["horizons"][h], JOINT, r) for h in horizons) + " |"
                   for label, r in rows if coherent(r)]
+    learned = load(f"{key}_lrvq_learned")
+    if learned is not None:  # its sampler differs from the paper-protocol draw of the other rows
+        lines += ["", f"The learned-reducer row is the shipped default ({sampler(learned)}: the reduction, N and steps "
+                  f"chosen on validation, docs/study/REDUCER_STUDY.md; `lrvq evaluate --checkpoint {key}`); the other "
+                  f"lrvq rows are one draw with {sampler(main).split(', ', 1)[1]}."]
     verdict = joint_verdict(rows, dict(rows).get("sampled constant velocity (K=20)"))
     if verdict:
         lines += ["", verdict]
@@ -278,7 +284,28 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
                    + (")" if load(f"{key}_lrvq_uniform") else ""))
     lines.append(f"Commands: training `lrvq fit --config {t['config'] if t else '...'}`; scoring {scoring}"
                  + f"; baselines `lrvq evaluate --dataset {spec_name} --method cv|cv-sampled --k 20{limit}`.")
-    return lines + [""] + figures(key)
+    return lines + [""] + reducer_cost(key) + figures(key)
+
+
+def reducer_cost(key: str) -> list[str]:
+    """The validation study of reductions against cost (bench/reducer_cost.py), when it was run."""
+    c = load(f"{key}_reducer_cost_val")
+    if c is None:
+        return []
+    steps = sorted({r["steps"] for r in c["rows"]})
+    ns = sorted({r["samples"] for r in c["rows"]})
+    cell = {(r["select"], r["steps"], r["samples"]): r for r in c["rows"]}
+    lines = [f"**Reduction against cost, validation** ({c['num_agents']} agents; minADE/minFDE and seconds per agent on "
+             f"one thread; `{c['command']}`). Chosen: {c['chosen']['select']}, N = {c['chosen']['samples']}, "
+             f"{c['chosen']['steps']} steps ({c['chosen']['rule']}).", "",
+             "| reduction | steps | " + " | ".join(f"N = {n}" for n in ns) + " |", "|---" * (len(ns) + 2) + "|"]
+    for select in sorted({r["select"] for r in c["rows"]}):
+        for st in steps:
+            lines.append(f"| {select} | {st} | " + " | ".join(
+                f"{cell[select, st, n]['ade']:.2f}/{cell[select, st, n]['fde']:.2f} ({cell[select, st, n]['seconds_per_agent']:.2f} s)"
+                if (select, st, n) in cell else "-" for n in ns) + " |")
+    plot = Path("docs/img") / f"{key}_reducer_cost_val.png"
+    return lines + ([""] + [f"![{key}: reductions against cost on validation](img/{plot.name})"] if plot.exists() else []) + [""]
 
 
 FIGURES = {  # results key -> (scene index of the test split, extra `lrvq plot` options, file name)
@@ -501,7 +528,8 @@ SDD_MISSED = (
 # model, or another reducer of the same model, e.g. a learned one), add an entry here, write its
 # results file with the command that makes it, and rerun `python bench/write_results.py`.
 README_ROWS = [
-    ("SDD (px, 4.8 s)", "sdd_lrvq_kmeans", "4.8", "sdd"),
+    ("SDD (px, 4.8 s)", "sdd_lrvq_learned", "4.8", "sdd"),
+    ("SDD, the paper's protocol: k-means (px, 4.8 s)", "sdd_lrvq_kmeans", "4.8", "sdd"),
     ("NFL (m, 3.2 s)", "nfl_lrvq_kmeans", "3.2", "nfl"),
     ("nba-cle, 14 games: **not** LED's NBA benchmark (m, 4 s)", "nba-cle_lrvq_kmeans", "4.0", None),
     ("ETH/UCY eth (m, 4.8 s)", "ethucy-eth_lrvq_kmeans", "4.8", "ethucy-eth"),
@@ -710,10 +738,52 @@ def results_page() -> list[str]:
     return out
 
 
+# The reducer issue's targets (issue 45): the shipped default on whole test splits, per agent, and scene-level
+REDUCER_TARGETS = (("sdd", "4.8", "SDD ADE20/FDE20 at 4.8 s (px), shipped default", 7.40, 11.80),
+                   ("nfl", "3.2", "NFL ADE20/FDE20 at 3.2 s (m), shipped default", 0.88, 1.55),
+                   ("nba-cle", "4.0", "nba-cle ADE20/FDE20 at 4 s (m), shipped default", 0.85, 1.12))
+REDUCER_JOINT_TARGET = ("sdd", "4.8", "SDD joint ADE20/FDE20 at 4.8 s (px), best scene-coherent row", 9.0, 16.0)
+
+
+def reducer_targets_section() -> list[str]:
+    """Where each target of the reducer issue stands: the shipped default (the learned reducer where validation
+    chose it, else k-means) on the whole test split."""
+    lines = ["## Targets of the reducer issue, where they stand", "",
+             "Whole test splits; the shipped default reduction (`<key>_lrvq_learned` where validation chose the learned "
+             "reducer, else k-means; docs/study/REDUCER_STUDY.md).", "",
+             "| target | at most | shipped | status |", "|---|---|---|---|"]
+    for key, h, name, ta, tf in REDUCER_TARGETS:
+        r = load(f"{key}_lrvq_learned") or load(f"{key}_lrvq_kmeans")
+        if r is None or h not in r["horizons"]:
+            continue
+        a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
+        both = "met" if a <= ta and f <= tf else "; ".join(
+            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("ADE20", a, ta), ("FDE20", f, tf)) if v > t)
+        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+    key, h, name, ta, tf = REDUCER_JOINT_TARGET
+    coh = [r for r in (load(f"{key}_lrvq_{m}") for m in ("learned-scene", "kmeans-scene", "medoid-scene", "uniform"))
+           if r is not None and r["horizons"][h].get("joint_ade") is not None]
+    if coh:
+        r = min(coh, key=lambda r: r["horizons"][h]["joint_ade"])
+        a, f = r["horizons"][h]["joint_ade"], r["horizons"][h]["joint_fde"]
+        both = "met" if a <= ta and f <= tf else "; ".join(
+            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("joint ADE20", a, ta), ("joint FDE20", f, tf)) if v > t)
+        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+    c = load(f"{key}_reducer_cost_val")
+    if c is not None:
+        old = next((r for r in c["rows"] if (r["select"], r["samples"], r["steps"]) == ("kmeans", 200, 20)), None)
+        if old is not None:
+            ratio = c["chosen"]["seconds_per_agent"] / old["seconds_per_agent"]
+            lines.append(f"| SDD default's seconds per agent against the old default (k-means, 200, 20 steps), validation "
+                         f"| 1.00 (aim 0.50) | {ratio:.2f} | {'met' if ratio <= 1 else '**missed**'}"
+                         f"{'' if ratio <= 0.5 else ', aim of half missed'} |")
+    return lines + [""]
+
+
 def targets_page() -> list[str]:
-    return ["# The accuracy issue's targets", "",
+    return ["# The issues' targets", "",
             "Generated by `python bench/write_results.py` from the shipped models' results files (docs/results/).", "",
-            *targets_section()[2:]]
+            *reducer_targets_section(), *targets_section()]
 
 
 def main() -> None:

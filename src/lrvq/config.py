@@ -148,6 +148,7 @@ class ReducerConfig:
     max_val_agents: int = 2000  # ... and validation agents
     val_every: int = 2
     fit_temperature: float = 0.0  # sampling temperature of the training guesses (0: the forecaster's own)
+    sample_steps: int = 0  # reverse steps of the guesses drawn for training and validation (0: the forecaster's default)
 
 
 @dataclass
@@ -420,6 +421,7 @@ RANGES: dict[str, tuple] = {
     "reducer.weight_decay": _at_least(0), "reducer.relax": _FRACTION, "reducer.fde_weight": _at_least(0),
     "reducer.scene_weight": _at_least(0), "reducer.max_fit_agents": _at_least(1),
     "reducer.max_val_agents": _at_least(1), "reducer.val_every": _at_least(1), "reducer.fit_temperature": _at_least(0),
+    "reducer.sample_steps": _at_least(0),
 }
 
 

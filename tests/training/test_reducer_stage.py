@@ -136,3 +136,10 @@ def test_first_agents_keeps_whole_scenes_up_to_the_cap():
     assert sub.num_agents <= 10 and len(sub) < len(s)
     assert first_agents(s, 10, seed=0).scenes.scene_ids.tolist() == sub.scenes.scene_ids.tolist()
     assert first_agents(s, 10_000, seed=0) is s
+
+
+def test_the_guesses_reverse_steps_can_be_set(forecaster):
+    stage = ReducerStage(tiny_config(*SMALL, "reducer.sample_steps=3"), forecaster)
+    assert stage.sampling["steps"] == 3 and stage.model.sample_steps == 3
+    with pytest.raises(ValueError, match="above the prior's 10 diffusion steps"):
+        ReducerStage(tiny_config(*SMALL, "reducer.sample_steps=11"), forecaster)

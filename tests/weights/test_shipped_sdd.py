@@ -1,7 +1,8 @@
 """The shipped SDD model reproduces the subset evaluation recorded in docs/results, on any CPU.
 
 docs/results/sdd_shipped_subset.json is written by
-``lrvq evaluate --checkpoint sdd --limit 40 --steps 10 --seed 0 --threads 1 --output docs/results/sdd_shipped_subset.json``;
+``lrvq evaluate --checkpoint sdd --select kmeans --samples 200 --limit 40 --steps 10 --seed 0 --threads 1 --output docs/results/sdd_shipped_subset.json``
+(the paper's reduction: the shipped default is now the learned reducer);
 this test reruns the same evaluation.
 
 What is compared how:
@@ -32,7 +33,8 @@ from lrvq.weights import WEIGHTS_DIR
 ROOT = Path(__file__).resolve().parents[2]
 RECORD = ROOT / "docs" / "results" / "sdd_shipped_subset.json"
 SPREAD = ROOT / "docs" / "results" / "sdd_shipped_subset_seeds.json"
-COMMAND = ["evaluate", "--checkpoint", "sdd", "--steps", "10", "--seed", "0", "--threads", "1", "--no-progress"]
+COMMAND = ["evaluate", "--checkpoint", "sdd", "--select", "kmeans", "--samples", "200", "--steps", "10", "--seed", "0", "--threads", "1",
+           "--no-progress"]
 
 
 def tolerance(metric: str) -> float:

@@ -162,6 +162,11 @@ class ReducerStage:
         for p in self.model.parameters():
             p.requires_grad_(False)
         self.model.attach_reducer(cfg.reducer)
+        if cfg.reducer.sample_steps:  # the guesses' reverse steps, when not the forecaster's default
+            if cfg.reducer.sample_steps > self.model.diffusion.steps:
+                raise ValueError(f"reducer.sample_steps={cfg.reducer.sample_steps} is above the prior's "
+                                 f"{self.model.diffusion.steps} diffusion steps")
+            self.model.sample_steps = cfg.reducer.sample_steps
         self.sampling = {"steps": self.model.sample_steps, "temperature": self.model.sample_temperature,
                          "guidance": self.model.guidance, "speed_cap": self.model.speed_cap,
                          "kmeans_time_weight": self.model.kmeans_time_weight,
