@@ -106,6 +106,13 @@ def plot(rows: list[dict], title: str, unit: str, path: Path) -> None:
                 ax.annotate(f"N={r['samples']}", (r["seconds_per_agent"], r[metric]), fontsize=7,
                             textcoords="offset points", xytext=(3, 3), color=line.get_color())
         ax.set_xscale("log")
+        from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+        ticks = [t for t in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1, 2, 5)
+                 if min(r["seconds_per_agent"] for r in rows) / 1.5 <= t <= max(r["seconds_per_agent"] for r in rows) * 1.5]
+        ax.set_xticks(ticks)
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("seconds per agent (1 thread, sampling + reduction)")
         ax.set_ylabel(f"min{metric.upper()}20 ({unit})")
         ax.grid(alpha=0.3)
@@ -118,7 +125,8 @@ def plot(rows: list[dict], title: str, unit: str, path: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("model", help="a forecaster with a reducer (stage-3 file, run folder or shipped name)")
+    ap.add_argument("model", nargs="?", help="a forecaster with a reducer (stage-3 file, run folder or shipped name)")
+    ap.add_argument("--replot", type=Path, default=None, help="only redraw --plot from this results file")
     ap.add_argument("--samples", type=int, nargs="+", default=[20, 50, 100, 200])
     ap.add_argument("--steps", type=int, nargs="+", default=None, help="reverse steps (default: the model's)")
     ap.add_argument("--selects", default="kmeans,learned", help="comma-separated reductions")
@@ -128,9 +136,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data-dir", default=None)
     ap.add_argument("--tolerance", type=float, default=0.01)
-    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--plot", type=Path, default=None)
     args = ap.parse_args()
+    if args.replot:
+        c = json.loads(args.replot.read_text())
+        plot(c["rows"], f"{c['dataset']} validation ({c['num_agents']} agents): N -> {c['k']} reductions", c["unit"],
+             args.plot)
+        return
+    if args.out is None or args.model is None:
+        ap.error("give the model and --out (or --replot FILE --plot PNG)")
     torch.set_num_threads(1)
     fc = lrvq.load(args.model)
     model = fc.model
