@@ -171,7 +171,9 @@ def main() -> None:
     out = {"model": args.model, "dataset": fc.dataset, "split": "val", "unit": fc.unit, "k": args.k,
            "num_scenes": len(scenes), "num_agents": scenes.num_agents, "timed_agents": timed.num_agents,
            "seed": args.seed, "machine": machine(), "tolerance": args.tolerance, "chosen": chosen, "rows": rows,
-           "command": "python bench/reducer_cost.py " + " ".join(sys.argv[1:])}
+           # the command as anyone reruns it: without this machine's data folder
+           "command": "python bench/reducer_cost.py " + " ".join(
+               a for i, a in enumerate(sys.argv[1:]) if a != "--data-dir" and sys.argv[i:i + 1] != ["--data-dir"])}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print("chosen:", json.dumps(chosen))

@@ -99,11 +99,12 @@ def test_readme_table_has_a_row_per_scored_entry_with_the_published_rows_beside_
     lines = wr.readme_table()
     assert len(lines) == 3  # header, rule, the one entry with a results file
     row = lines[2]
-    assert row.startswith("| SDD (px, 4.8 s) | 1,234 | **8.22 / 13.68** | 200 -> 20 kmeans, 20 steps, T 0.8 | 11.47 / 20.88 |")
+    assert row.startswith("| SDD, the paper's protocol: k-means (px, 4.8 s) | 1,234 | **8.22 / 13.68** | "
+                          "200 -> 20 kmeans, 20 steps, T 0.8 | 11.47 / 20.88 |")
     assert "*7.86 / 12.68*" in row and "*7.03 / 10.65* (PPT)" in row
-    wr.README_ROWS = [*wr.README_ROWS, ("SDD, learned reducer", "sdd_lrvq_learned", "4.8", "sdd")]
-    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, select="learned")
-    assert wr.readme_table()[-1].startswith("| SDD, learned reducer | 1,234 | **8.00 / 13.00** | 200 -> 20 learned")
+    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, select="learned")  # the shipped default, first
+    lines = wr.readme_table()
+    assert len(lines) == 4 and lines[2].startswith("| SDD (px, 4.8 s) | 1,234 | **8.00 / 13.00** | 200 -> 20 learned")
     _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, limit=40)
     with pytest.raises(ValueError, match="first 40 scenes only"):
         wr.readme_table()
@@ -148,7 +149,7 @@ def test_the_main_command_prints_the_readme_sdd_row(real_wr):
     r = real_wr.load(name)
     params, defaults = r["extra"]["params"], validated_sampling(resolve_checkpoint("sdd"))
     assert r["extra"]["checkpoint"] == "sdd" and not r["extra"].get("limit") and r["split"] == "test"
-    assert (params["samples"], params["select"], r["k"]) == (200, "kmeans", 20)
+    assert (params["samples"], params["select"], r["k"]) == (defaults.get("samples", 200), defaults.get("select", "kmeans"), 20)
     assert params["steps"] == defaults["steps"] and params.get("temperature", 1.0) == defaults.get("temperature", 1.0)
     assert params.get("kmeans_time_weight", 0.0) == defaults.get("kmeans_time_weight", 0.0)
     ade, fde = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
