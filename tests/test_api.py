@@ -221,3 +221,21 @@ def test_results_table_and_json_round_trip(tmp_path):
 def test_load_dataset_is_public(real_data):
     s = lrvq.load_dataset("sdd", "test", data_dir=str(real_data)).subset(range(3))
     assert len(s) == 3 and s.info.unit == "px"
+
+
+def test_a_default_learned_reducer_of_fixed_k_gives_way_to_kmeans_for_another_k(tiny_runs):
+    """A file whose reducer makes K forecasts (design attend) defaults to it at that K; asked for
+    another k by default it reduces by k-means with a warning, and by name it is an error."""
+    import pytest
+
+    from lrvq.config import Config
+
+    fc = lrvq.load(tiny_runs.root / "prior" / "best.safetensors")
+    fc.model.attach_reducer(Config.load(None, ["reducer.design=attend", "reducer.k=4", "reducer.min_samples=4",
+                                               "reducer.d_model=8", "reducer.heads=2"]).reducer)
+    fc.default_select = "learned"
+    assert fc.sampler_defaults(None, None, 4) == (200, "learned")
+    with pytest.warns(UserWarning, match="makes K=4 forecasts, not k=3: reducing by kmeans"):
+        assert fc.sampler_defaults(None, None, 3) == (200, "kmeans")
+    with pytest.raises(ValueError, match="makes K=4 forecasts, got k=3"):
+        fc.predict(tiny_runs.val, k=3, samples=6, select="learned", steps=2)

@@ -153,13 +153,24 @@ class Forecaster:
                   steps: int | None = None) -> ForecastPredictor:
         """The adapter :func:`evaluate` scores (same interface as the baselines); ``None``: the
         model's defaults (``default_samples``, ``default_select``)."""
-        samples, select = self._defaults(samples, select)
+        samples, select = self.sampler_defaults(samples, select)
         is_scene_coherent(select)  # an unknown mode fails here, before any sampling
         return ForecastPredictor(self.model, samples, select, steps)
 
-    def _defaults(self, samples: int | None, select: str | None) -> tuple[int, str]:
-        """``samples`` and ``select``, each None replaced by the model's default."""
-        return (self.default_samples if samples is None else samples), (self.default_select if select is None else select)
+    def sampler_defaults(self, samples: int | None, select: str | None, k: int | None = None) -> tuple[int, str]:
+        """``samples`` and ``select``, each None replaced by the model's default. A default learned
+        reducer that makes another number of forecasts than ``k`` (design attend or context: K
+        fixed in training) gives way to k-means, with a warning; asked for by name, it is an error."""
+        if select is None:
+            select = self.default_select
+            red = self.model.reducer
+            if select == "learned" and k is not None and red is not None and not red.uses_centroids and k != red.k:
+                import warnings
+
+                warnings.warn(f"{self.source}: its learned reducer makes K={red.k} forecasts, not k={k}: "
+                              "reducing by kmeans (the paper's) instead", stacklevel=3)
+                select = "kmeans"
+        return (self.default_samples if samples is None else samples), select
 
     @torch.no_grad()
     def predict(
@@ -188,7 +199,7 @@ class Forecaster:
         does; its position for arrays), so a scene's forecasts do not depend on ``batch_size``
         or on the other scenes given.
         """
-        samples, select = self._defaults(samples, select)
+        samples, select = self.sampler_defaults(samples, select, k)
         coherent = is_scene_coherent(select)
         k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)
         past, agent_mask = self._pasts(scenes, mask)
@@ -467,7 +478,7 @@ def evaluate(
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
     if isinstance(model, Forecaster):
-        samples, select = model._defaults(samples, select)
+        samples, select = model.sampler_defaults(samples, select, k)
     else:  # a baseline draws its own K
         samples, select = (200 if samples is None else samples), (select or "kmeans")
     k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)

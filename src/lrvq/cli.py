@@ -358,7 +358,9 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device,
                                                             progress=progress))
     forecaster = lrvq.load(checkpoint, device, **(sampler or {}))
-    select, samples = select or forecaster.default_select, samples or forecaster.default_samples
+    if select is None or "," not in select:
+        samples, select = forecaster.sampler_defaults(samples, select, k)
+    samples = samples or forecaster.default_samples
     _say(f"{len(scenes)} scenes, {scenes.num_agents} agents; sampling {samples if select != 'none' else k} "
          f"futures per scene ({forecaster.model.sample_steps if steps is None else steps} reverse steps), then "
          f"{select} -> {k}, then the reconstruction report and the prior's code accuracy", progress)
@@ -648,8 +650,8 @@ def _run_predict(args: argparse.Namespace) -> int:
 
     forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
     model = forecaster.model
-    table = forecast_csv(model, args.input, args.output, args.k, args.samples or forecaster.default_samples,
-                         args.select or forecaster.default_select, args.steps,
+    samples, select = forecaster.sampler_defaults(args.samples, args.select, args.k)
+    table = forecast_csv(model, args.input, args.output, args.k, samples, select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress,
                          inputs=inputs, unit=forecaster.unit)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
@@ -745,8 +747,7 @@ def _run_plot(args: argparse.Namespace) -> int:
     if args.modes and (args.gif or args.agent is not None):
         raise UsageError("--modes draws the whole scene as small multiples: without --gif or --agent")
     forecaster = lrvq.load(args.checkpoint, **_sampler_overrides(args))
-    args.select = args.select or forecaster.default_select
-    args.samples = args.samples or forecaster.default_samples
+    args.samples, args.select = forecaster.sampler_defaults(args.samples, args.select, args.k)
     if args.modes and not is_scene_coherent(args.select):
         raise UsageError(f"--modes draws joint scene forecasts: --select {args.select} is not scene-coherent "
                          "(use kmeans-scene, learned-scene, medoid-scene, uniform or none)")
