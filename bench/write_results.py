@@ -446,6 +446,13 @@ def _status(value: float, target: float, unit: str) -> str:
     return "met" if value <= target else f"**missed by {value - target:.2f} {unit}** ({(value / target - 1):.1%})"
 
 
+def _pair_status(a: float, f: float, ta: float, tf: float, unit: str, prefix: str = "") -> str:
+    """``met`` when ADE20 and FDE20 are both at most their targets, else what is missed and by how much."""
+    if a <= ta and f <= tf:
+        return "met"
+    return "; ".join(f"{prefix}{n} {_status(v, t, unit)}" for n, v, t in (("ADE20", a, ta), ("FDE20", f, tf)) if v > t)
+
+
 def log_cpu_minutes(folder: str) -> float | None:
     """CPU-minutes of one training stage from its log (None if the log or its CPU times are missing)."""
     log = Path(folder) / "log.jsonl"
@@ -473,9 +480,7 @@ def targets_section() -> list[str]:
         if r is None or h not in r["horizons"]:
             continue
         a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
-        both = "met" if a <= ta and f <= tf else "; ".join(
-            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("ADE20", a, ta), ("FDE20", f, tf)) if v > t)
-        lines.append(f"| {name} | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+        lines.append(f"| {name} | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {_pair_status(a, f, ta, tf, r['unit'])} |")
     scenes = []
     for s in ETHUCY:
         r, sc = load(f"ethucy-{s}_lrvq_kmeans"), load(f"baseline_ethucy-{s}_cv-sampled")
@@ -757,18 +762,16 @@ def reducer_targets_section() -> list[str]:
         if r is None or h not in r["horizons"]:
             continue
         a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
-        both = "met" if a <= ta and f <= tf else "; ".join(
-            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("ADE20", a, ta), ("FDE20", f, tf)) if v > t)
-        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | "
+                     f"{_pair_status(a, f, ta, tf, r['unit'])} |")
     key, h, name, ta, tf = REDUCER_JOINT_TARGET
     coh = [r for r in (load(f"{key}_lrvq_{m}") for m in ("learned-scene", "kmeans-scene", "medoid-scene", "uniform"))
            if r is not None and r["horizons"][h].get("joint_ade") is not None]
     if coh:
         r = min(coh, key=lambda r: r["horizons"][h]["joint_ade"])
         a, f = r["horizons"][h]["joint_ade"], r["horizons"][h]["joint_fde"]
-        both = "met" if a <= ta and f <= tf else "; ".join(
-            f"{n} {_status(v, t, r['unit'])}" for n, v, t in (("joint ADE20", a, ta), ("joint FDE20", f, tf)) if v > t)
-        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {both} |")
+        lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | "
+                     f"{_pair_status(a, f, ta, tf, r['unit'], 'joint ')} |")
     c = load(f"{key}_reducer_cost_val")
     if c is not None:
         old = next((r for r in c["rows"] if (r["select"], r["samples"], r["steps"]) == ("kmeans", 200, 20)), None)
