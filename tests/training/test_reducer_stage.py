@@ -143,3 +143,9 @@ def test_the_guesses_reverse_steps_can_be_set(forecaster):
     assert stage.sampling["steps"] == 3 and stage.model.sample_steps == 3
     with pytest.raises(ValueError, match="above the prior's 10 diffusion steps"):
         ReducerStage(tiny_config(*SMALL, "reducer.sample_steps=11"), forecaster)
+
+
+def test_the_reducer_stage_refuses_torchrun(forecaster, monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    with pytest.raises(ValueError, match="without torchrun"):
+        ReducerStage(tiny_config(*SMALL), forecaster)

@@ -141,8 +141,12 @@ class ReducerStage:
     def __init__(self, cfg: Config, forecaster: str | Path):
         """``cfg``: its ``reducer`` section and ``train.seed`` / ``threads`` / ``device`` are used;
         data, model and prior settings come from the forecaster's own checkpoint."""
+        import os
+
         from lrvq.api import load
 
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:  # its loss calls the forecaster's methods, not DDP's forward
+            raise ValueError("lrvq train reducer runs in one process (minutes on a CPU): start it without torchrun")
         seed_everything(cfg.train.seed)
         fc = load(forecaster)  # a shipped model samples with its validated settings
         self.forecaster_path = str(forecaster)
