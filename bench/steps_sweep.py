@@ -59,7 +59,8 @@ def write_defaults(results: dict, path: Path) -> None:
     for name, entry in results["datasets"].items():
         if "chosen" in entry:
             kept = {k: v for k, v in models.get(name, {}).items()
-                    if k in ("temperature", "guidance", "kmeans_time_weight", "kmeans_restarts", "speed_cap")}  # each chosen by its own rule
+                    if k in ("temperature", "guidance", "kmeans_time_weight", "kmeans_restarts", "speed_cap",
+                             "select", "samples")}  # each chosen by its own rule (select, samples: bench/reducer_cost.py)
             models[name] = {"steps": entry["chosen"]["steps"], **kept, "val_ade20": entry["chosen"]["ade20"],
                             "val_scenes": entry["scenes"], "val_agents": entry["agents"]}
     write_json_atomic(path, table)

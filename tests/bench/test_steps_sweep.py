@@ -19,7 +19,8 @@ def test_write_defaults_takes_the_fewest_steps_within_tolerance_and_keeps_a_temp
     sweep = _module()
     table = tmp_path / "sample_steps.json"
     table.write_text(json.dumps({"models": {"a": {"steps": 20, "temperature": 0.8, "kmeans_time_weight": 1.5,
-                                                  "kmeans_restarts": 4, "speed_cap": 0.7, "source": "old"},
+                                                  "kmeans_restarts": 4, "speed_cap": 0.7, "select": "learned",
+                                                  "samples": 50, "source": "old"},
                                             "b": {"steps": 5}}}))
     rows = [{"samples": 200, "steps": 5, "ade20": 1.05}, {"samples": 200, "steps": 10, "ade20": 1.005},
             {"samples": 200, "steps": 20, "ade20": 1.0}, {"samples": 50, "steps": 2, "ade20": 0.5}]
@@ -29,5 +30,6 @@ def test_write_defaults_takes_the_fewest_steps_within_tolerance_and_keeps_a_temp
                                        "b": {"chosen": chosen, "scenes": 3, "agents": 7}}}, table)
     models = json.loads(table.read_text())["models"]
     assert models["a"] == {"steps": 10, "temperature": 0.8, "kmeans_time_weight": 1.5, "kmeans_restarts": 4,
-                           "speed_cap": 0.7, "val_ade20": 1.005, "val_scenes": 3, "val_agents": 7}
+                           "speed_cap": 0.7, "select": "learned", "samples": 50, "val_ade20": 1.005, "val_scenes": 3,
+                           "val_agents": 7}
     assert models["b"] == {"steps": 10, "val_ade20": 1.005, "val_scenes": 3, "val_agents": 7}
