@@ -80,6 +80,13 @@ class LRVQ(nn.Module):
         h = self.vqvae.encode_context(past, agent_mask)
         return torch.cat([h[:, :, -1], h.mean(2)], -1)
 
+    def require_reducer(self) -> nn.Module:
+        """The trained reducer, or the error that says how to get one (select learned / learned-scene)."""
+        if self.reducer is None:
+            raise ValueError("this forecaster has no trained reducer (select learned / learned-scene): "
+                             "train one with `lrvq train reducer --model <forecaster>`, or use kmeans")
+        return self.reducer
+
     def reduce_learned(self, guesses: Tensor, past: Tensor, agent_mask: Tensor, k: int, scene: bool = False,
                        generator=None, context: Tensor | None = None) -> Tensor:
         """K forecasts ``(B, A, K, T, 2)`` from guesses ``(B, A, N, T, 2)`` by the trained reducer:
@@ -89,10 +96,7 @@ class LRVQ(nn.Module):
         from lrvq.sampling import scene_kmeans
         from lrvq.sampling import select as reduce_samples
 
-        red = self.reducer
-        if red is None:
-            raise ValueError("this forecaster has no trained reducer (select learned / learned-scene): "
-                             "train one with `lrvq train reducer --model <forecaster>`, or use kmeans")
+        red = self.require_reducer()
         if scene and not self.reducer_scene:
             raise ValueError("this forecaster's reducer was trained per agent only (reducer.scene=false), "
                              "so it has no learned-scene reduction; use learned or kmeans-scene")
@@ -316,8 +320,8 @@ class LRVQ(nn.Module):
 
         selects = tuple(dict.fromkeys(selects))
         learned = [m for m in selects if m in LEARNED]
-        if learned and self.reducer is None:
-            self.reduce_learned(None, None, None, k)  # the error that says how to get a reducer
+        if learned:
+            self.require_reducer()
         for method in selects:
             is_scene_coherent(method)  # unknown names fail before any sampling
         if "none" in selects and len(selects) > 1:
@@ -458,8 +462,8 @@ class ForecastPredictor:
         if not self.selects:
             raise ValueError("give at least one selection method")
         self.coherence = {m: is_scene_coherent(m) for m in self.selects}
-        if model.reducer is None and {"learned", "learned-scene"} & set(self.selects):
-            model.reduce_learned(None, None, None, 0)  # the error that says how to get a reducer
+        if {"learned", "learned-scene"} & set(self.selects):
+            model.require_reducer()
         self.select = self.selects[0] if len(self.selects) == 1 else ",".join(self.selects)
         self.name = f"lrvq {num_samples}->K {self.select}" if self.selects != ("none",) else "lrvq N=K"
 
