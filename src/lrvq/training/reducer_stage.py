@@ -31,6 +31,7 @@ from lrvq.checkpoints import file_sha256, info_from_dict
 from lrvq.config import Config
 from lrvq.data.batch import SceneBatch, SceneSet
 from lrvq.files import atomic_write, portable_path
+from lrvq.metrics import agent_errors
 from lrvq.models.blocks import AgentLayout
 from lrvq.models.lrvq import LRVQ
 from lrvq.models.reducer import coverage_loss, scene_coverage_loss
@@ -117,21 +118,14 @@ def first_agents(scenes: SceneSet, max_agents: int, seed: int) -> SceneSet:
 
 def best_of(pred: torch.Tensor, truth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-agent minADE and minFDE sums over the real agents (full horizon): ``pred (B, A, K, T, 2)``."""
-    d = (pred - truth[:, :, None]).norm(dim=-1)  # (B, A, K, T)
-    ade, fde = d.mean(-1).min(-1).values, d[..., -1].min(-1).values
-    return ade[mask].sum(), fde[mask].sum()
+    e = agent_errors(pred, truth, mask, truth.shape[2], coherent=False)
+    return e["ade"].sum(), e["fde"].sum()
 
 
 def joint_of(pred: torch.Tensor, truth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Scene-level minADE and minFDE sums over the real agents (see lrvq.metrics, joint_*)."""
-    m = mask.float()
-    d = (pred - truth[:, :, None]).norm(dim=-1)
-    out = []
-    for e in (d.mean(-1), d[..., -1]):  # (B, A, K)
-        scene = (e * m[..., None]).sum(1)  # (B, K)
-        k = scene.argmin(-1)
-        out.append(e.gather(2, k[:, None, None].expand(-1, e.shape[1], 1)).squeeze(-1)[mask].sum())
-    return out[0], out[1]
+    e = agent_errors(pred, truth, mask, truth.shape[2], coherent=True)
+    return e["joint_ade"].sum(), e["joint_fde"].sum()
 
 
 class ReducerStage:
