@@ -11,7 +11,7 @@ CPU model from /proc/cpuinfo, cores, load average before each run, commit, date)
 
     python bench/time_readme_commands.py            # both commands, 3 runs each (about an hour)
     python bench/time_readme_commands.py --only tests
-    python bench/time_readme_commands.py --command main='sleep 1' --repeats 2 --output /tmp/t.json
+    python bench/time_readme_commands.py --command main='sleep 1' --repeats 2 --output runs/t.json
 
 A failing run stops the script with its exit code and the tail of its output; nothing is written.
 """
