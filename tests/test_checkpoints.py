@@ -88,3 +88,19 @@ def test_export_refuses_to_overwrite_its_source(tmp_path):
     with pytest.raises(OutputError, match="same file as the input"):
         export_checkpoint(path, path)
     assert path.read_bytes() == before
+
+
+def test_export_drops_the_machines_data_folder(tmp_path):
+    """An exported file carries no data path of the machine it was trained on; the rest of the
+    config and the weights are kept."""
+    from lrvq.weights import export_checkpoint
+
+    src = tmp_path / "run" / "best.safetensors"
+    src.parent.mkdir()
+    config = {"data": {"dataset": "sdd", "data_dir": "/home/someone/data"}, "model": {"d_model": 4}}
+    write_tensors(src, _weights(_mlp()), {"stage": "prior", "config": config})
+    out = export_checkpoint(src, tmp_path / "shipped.safetensors", half=False)
+    tensors, meta = read_checkpoint(out)
+    assert meta["config"] == {"data": {"dataset": "sdd", "data_dir": None}, "model": {"d_model": 4}}
+    assert all(torch.equal(tensors[k], v) for k, v in _weights(_mlp()).items())
+    assert read_checkpoint(src)[1]["config"]["data"]["data_dir"] == "/home/someone/data"  # source untouched

@@ -134,6 +134,10 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     # float32 means float32 even from a float16 file (the values are exact either way)
     model = {k: (v.half() if half else v.float()) if v.is_floating_point() else v for k, v in model.items()}
     meta["exported"] = {"from": str(source), "dtype": "float16" if half else "float32"}
+    data = meta.get("config", {}).get("data")
+    if isinstance(data, dict) and data.get("data_dir") is not None:
+        # a shipped file names no machine's data folder: loading uses the caller's (or the default)
+        meta["config"] = {**meta["config"], "data": {**data, "data_dir": None}}
     if stage == "vqvae" and have in ("prior", "reducer"):
         meta["exported"]["stage_of"] = have  # stage 1 taken out of a forecaster file
     target = Path(target)
