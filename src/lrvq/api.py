@@ -352,6 +352,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     forecaster = Forecaster(model, meta, str(name_or_path))
     if "select" in chosen:
         forecaster.default_select = chosen["select"]
+    elif chosen:  # a shipped model uses its reducer by default only where its validation entry says so
+        forecaster.default_select = "kmeans"
     if "samples" in chosen:
         forecaster.default_samples = chosen["samples"]
     return forecaster

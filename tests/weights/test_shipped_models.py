@@ -183,5 +183,29 @@ def test_a_validated_reduction_and_number_of_guesses_are_the_defaults(tmp_path, 
     a, b = lrvq.load("a"), lrvq.load("b")
     assert (a.default_select, a.default_samples) == ("kmeans-scene", 50)
     assert a.predictor().params()["select"] == "kmeans-scene" and a.predictor().params()["samples"] == 50
-    has_reducer = b.model.reducer is not None  # a shipped file with a reducer defaults to it unless told
-    assert (b.default_select, b.default_samples) == ("learned" if has_reducer else "kmeans", 200)
+    assert (b.default_select, b.default_samples) == ("kmeans", 200)  # with or without a reducer in the file
+
+
+def test_a_shipped_reducer_is_the_default_only_where_its_validation_entry_says_so(tmp_path, monkeypatch):
+    """A shipped file that carries a learned reducer forecasts with k-means unless its entry of the
+    validation table names ``select``; the same file under another path (a user's checkpoint) uses
+    the reducer it carries."""
+    import json
+    import shutil
+
+    import lrvq
+    import lrvq.weights as weights
+
+    source = resolve_checkpoint("nfl")
+    for stem in ("a", "b"):
+        shutil.copy(source, tmp_path / f"{stem}.safetensors")
+    entries = {"a": {"steps": 3}, "b": {"steps": 3, "select": "learned", "samples": 50}}
+    (tmp_path / "sample_steps.json").write_text(json.dumps({"models": entries}))
+    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    a, b = lrvq.load("a"), lrvq.load("b")
+    assert a.model.reducer is not None and (a.default_select, a.default_samples) == ("kmeans", 200)
+    assert (b.default_select, b.default_samples) == ("learned", 50)
+    other = tmp_path / "user" / "a.safetensors"
+    other.parent.mkdir()
+    shutil.copy(source, other)
+    assert lrvq.load(str(other)).default_select == "learned"
