@@ -308,6 +308,16 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
                                   split_seed=split_seed, val_by=val_by, **reader_options)
 
 
+def recorded_sampling(meta: dict[str, Any]) -> dict[str, Any]:
+    """The sampler settings a stage-3 (reducer) checkpoint's guesses were drawn with (its ``sampling``
+    metadata; a shipped model's at training time), so that loading the run forecasts as it was trained
+    and validated; ``{}`` for other checkpoints."""
+    if meta.get("stage") != "reducer":
+        return {}
+    return {k: (math.inf if k == "speed_cap" and v is None else v)
+            for k, v in meta.get("sampling", {}).items() if v is not None or k == "speed_cap"}
+
+
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
          temperature: float | None = None, time_weight: float | None = None,
          kmeans_restarts: int | None = None, speed_cap: float | None = None,
@@ -316,7 +326,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     stage-2 checkpoint or a run folder (its ``best.safetensors``), in eval mode on ``device``.
 
     A shipped model samples with the reverse steps and temperature chosen on its validation
-    split (``weights/sample_steps.json``); any other checkpoint with its config's
+    split (``weights/sample_steps.json``); a reducer run (stage 3) with the settings its guesses were
+    drawn with (:func:`recorded_sampling`); any other checkpoint with its config's
     ``prior.sample_steps`` and temperature 1. ``temperature`` (> 0) overrides either: the
     prior's x0 logits are divided by it at every reverse step (below 1: fewer, sharper modes).
     ``time_weight`` (>= 0) overrides the per-agent k-means time weight likewise (validated one, else
@@ -337,14 +348,15 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
-    if "steps" in chosen:  # a shipped model: its default steps come from validation
-        model.sample_steps = min(chosen["steps"], model.diffusion.steps)
-    model.sample_temperature = float(temperature if temperature is not None else chosen.get("temperature", 1.0))
-    model.kmeans_time_weight = float(time_weight if time_weight is not None else chosen.get("kmeans_time_weight", 0.0))
-    model.kmeans_restarts = int(kmeans_restarts if kmeans_restarts is not None else chosen.get("kmeans_restarts", 1))
-    cap = float(speed_cap if speed_cap is not None else chosen.get("speed_cap", math.inf))
+    settings = chosen or recorded_sampling(meta)
+    if "steps" in settings:  # a shipped model's from validation; a reducer run's: its guesses were drawn so
+        model.sample_steps = min(settings["steps"], model.diffusion.steps)
+    model.sample_temperature = float(temperature if temperature is not None else settings.get("temperature", 1.0))
+    model.kmeans_time_weight = float(time_weight if time_weight is not None else settings.get("kmeans_time_weight", 0.0))
+    model.kmeans_restarts = int(kmeans_restarts if kmeans_restarts is not None else settings.get("kmeans_restarts", 1))
+    cap = float(speed_cap if speed_cap is not None else settings.get("speed_cap", math.inf))
     model.speed_cap = cap if math.isfinite(cap) else None
-    g = float(guidance if guidance is not None else chosen.get("guidance", 1.0))
+    g = float(guidance if guidance is not None else settings.get("guidance", 1.0))
     if g != 1.0 and not model.denoiser.has_null_context:
         raise ValueError(f"guidance={g}: {path} has a prior trained without context dropout "
                          "(prior.context_dropout=0), so it cannot be guided; use guidance 1")

@@ -149,3 +149,16 @@ def test_the_reducer_stage_refuses_torchrun(forecaster, monkeypatch):
     monkeypatch.setenv("WORLD_SIZE", "2")
     with pytest.raises(ValueError, match="without torchrun"):
         ReducerStage(tiny_config(*SMALL), forecaster)
+
+
+def test_a_reducer_run_loads_with_the_sampler_its_guesses_were_drawn_with(forecaster, data, tmp_path):
+    """``lrvq.load`` of a reducer checkpoint samples as its guesses were drawn (steps, temperature,
+    k-means knobs), not with the config's defaults, so a cost study of the run scores what was
+    trained; arguments still override."""
+    _, summary = _run(forecaster, data, tmp_path / "r", "reducer.sample_steps=3", epochs=1)
+    meta = read_checkpoint(summary["best_path"])[1]
+    assert meta["sampling"]["steps"] == 3 and lrvq.load(forecaster).model.sample_steps != 3
+    fc = lrvq.load(summary["best_path"])
+    assert fc.model.sample_steps == 3 and fc.model.speed_cap is None
+    assert fc.model.sample_temperature == meta["sampling"]["temperature"]
+    assert lrvq.load(summary["best_path"], temperature=0.5).model.sample_temperature == 0.5

@@ -34,7 +34,7 @@ def test_shipped_model_forecasts_a_random_walk_scene(name):
 
 def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
     """lrvq.load gives a shipped model the reverse steps chosen on validation
-    (weights/sample_steps.json); the same weights under another path keep their config's."""
+    (weights/sample_steps.json); the same weights under another path keep their own."""
     import json
     import shutil
 
@@ -51,8 +51,10 @@ def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
     copy = tmp_path / f"{name}.safetensors"
     shutil.copy(resolve_checkpoint(name), copy)
     assert validated_sample_steps(copy) is None
-    own, _ = load_forecaster(copy)
-    assert lrvq.load(str(copy)).model.sample_steps == own.sample_steps
+    from lrvq.api import recorded_sampling
+
+    own, meta = load_forecaster(copy)  # its config's steps, or a reducer file's: those its guesses were drawn with
+    assert lrvq.load(str(copy)).model.sample_steps == recorded_sampling(meta).get("steps", own.sample_steps)
 
 
 def _shipped_pair(tmp_path, monkeypatch, entry_a: dict):
