@@ -12,8 +12,10 @@ on one thread, for every (method, N, steps):
         --samples 20 50 100 200 --out docs/results/sdd_reducer_cost_val.json \\
         --plot docs/img/sdd_reducer_cost_val.png
 
-``--choose`` prints the cheapest (method, N, steps) whose ADE and FDE are both within
-``--tolerance`` (1%) of the best of all rows: the rule that sets a shipped model's default.
+The results file's ``chosen`` is the cheapest (method, N, steps) whose ADE and FDE are both within
+``--tolerance`` (1%) of the best of all rows: the rule that sets a shipped model's default;
+``chosen_learned`` the same rule among the learned reducer's rows alone (the learned setting scored
+on test where the default is k-means). ``--rechoose FILE`` recomputes both from the file's rows.
 """
 
 from __future__ import annotations
@@ -45,6 +47,15 @@ def choose(rows: list[dict], tolerance: float = 0.01) -> dict:
     ok = [r for r in rows if gap[id(r)] <= allowed + 1e-12]
     best = min(ok, key=lambda r: r["seconds_per_agent"])
     return {**best, "rule": f"cheapest within {100 * allowed:.2f}% of the best ADE and of the best FDE"}
+
+
+def choices(rows: list[dict], tolerance: float = 0.01) -> dict:
+    """``chosen`` (the rule over all rows) and, where there are learned rows, ``chosen_learned``."""
+    out = {"chosen": choose(rows, tolerance)}
+    learned = [r for r in rows if r["select"] == "learned"]
+    if learned:
+        out["chosen_learned"] = choose(learned, tolerance)
+    return out
 
 
 def reduce(model, guesses, batch, k: int, method: str, seed: int):
@@ -138,7 +149,14 @@ def main() -> None:
     ap.add_argument("--tolerance", type=float, default=0.01)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--plot", type=Path, default=None)
+    ap.add_argument("--rechoose", type=Path, default=None, help="only recompute the choices of this results file")
     args = ap.parse_args()
+    if args.rechoose:
+        c = json.loads(args.rechoose.read_text())
+        c.update(choices(c["rows"], c.get("tolerance", args.tolerance)))
+        args.rechoose.write_text(json.dumps(c, indent=1) + "\n")
+        print(json.dumps({k: c[k] for k in ("chosen", "chosen_learned") if k in c}))
+        return
     if args.replot:
         c = json.loads(args.replot.read_text())
         plot(c["rows"], f"{c['dataset']} validation ({c['num_agents']} agents): N -> {c['k']} reductions", c["unit"],
@@ -165,18 +183,18 @@ def main() -> None:
             r["seconds_per_agent"] = seconds_per_agent(model, timed, r["samples"], r["select"], steps, args.k, args.seed)
             print(json.dumps(r), flush=True)
         rows += part
-    chosen = choose(rows, args.tolerance)
+    chosen = choices(rows, args.tolerance)
     from lrvq.evaluation.report import machine
 
     out = {"model": args.model, "dataset": fc.dataset, "split": "val", "unit": fc.unit, "k": args.k,
            "num_scenes": len(scenes), "num_agents": scenes.num_agents, "timed_agents": timed.num_agents,
-           "seed": args.seed, "machine": machine(), "tolerance": args.tolerance, "chosen": chosen, "rows": rows,
+           "seed": args.seed, "machine": machine(), "tolerance": args.tolerance, **chosen, "rows": rows,
            # the command as anyone reruns it: without this machine's data folder
            "command": "python bench/reducer_cost.py " + " ".join(
                a for i, a in enumerate(sys.argv[1:]) if a != "--data-dir" and sys.argv[i:i + 1] != ["--data-dir"])}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
-    print("chosen:", json.dumps(chosen))
+    print("chosen:", json.dumps(chosen["chosen"]), "learned:", json.dumps(chosen.get("chosen_learned")))
     if args.plot:
         plot(rows, f"{fc.dataset} validation ({scenes.num_agents} agents): N -> {args.k} reductions", fc.unit, args.plot)
 
