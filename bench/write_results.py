@@ -109,6 +109,26 @@ def load(name: str) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+TABLE = Path("src/lrvq/weights/sample_steps.json")  # the shipped models' validated defaults
+
+
+def default_select(key: str) -> str:
+    """The reduction a shipped model uses by default: its validation entry's ``select``, else k-means."""
+    entry = json.loads(TABLE.read_text())["models"].get(key, {}) if TABLE.exists() else {}
+    return entry.get("select", "kmeans")
+
+
+def default_name(key: str) -> str:
+    """The results file of a shipped model's default forecasts on its test split."""
+    return f"{key}_lrvq_learned" if default_select(key) == "learned" else f"{key}_lrvq_kmeans"
+
+
+def learned_label(key: str) -> str:
+    """How a learned-reducer row is named: the shipped default, or an option beside it."""
+    return ("learned reducer (per agent; the shipped default)" if default_select(key) == "learned"
+            else "learned reducer (per agent; `--select learned`, not the default)")
+
+
 def summarise_runs() -> None:
     """Budget of each trained model (epochs, seconds) from its run logs -> *_training.json.
 
@@ -211,7 +231,7 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     first = load(f"{key}_lrvq_kmeans")
     subset = bool(first and first["extra"].get("limit"))
     base = f"subset_{spec_name}" if subset else f"baseline_{spec_name}"
-    for label, name in (("lrvq, 200 -> 20 learned reducer (per agent)", f"{key}_lrvq_learned"),
+    for label, name in ((f"lrvq, {learned_label(key)}", f"{key}_lrvq_learned"),
                         ("lrvq, 200 -> 20 k-means (per agent; the paper's protocol)", f"{key}_lrvq_kmeans"),
                         ("lrvq, 200 -> 20 scene k-means", f"{key}_lrvq_kmeans-scene"),
                         ("lrvq, 200 -> 20 scene medoids", f"{key}_lrvq_medoid-scene"),
@@ -245,9 +265,8 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
                   for label, r in rows if coherent(r)]
     learned = load(f"{key}_lrvq_learned")
     if learned is not None:  # its sampler differs from the paper-protocol draw of the other rows
-        lines += ["", f"The learned-reducer row is the shipped default ({sampler(learned)}: the reduction, N and steps "
-                  f"chosen on validation, docs/study/REDUCER_STUDY.md; `lrvq evaluate --checkpoint {key}`); the other "
-                  f"lrvq rows are one draw with {sampler(main).split(', ', 1)[1]}."]
+        lines += ["", learned_note(key, learned) + f" The other lrvq rows are one draw with "
+                  f"{sampler(main).split(', ', 1)[1]}."]
     verdict = joint_verdict(rows, dict(rows).get("sampled constant velocity (K=20)"))
     if verdict:
         lines += ["", verdict]
@@ -287,6 +306,18 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     return lines + [""] + reducer_cost(key) + figures(key)
 
 
+def learned_note(key: str, learned: dict) -> str:
+    """Where a learned-reducer row's setting comes from, and the command that scores it."""
+    p = learned["extra"]["params"]
+    if default_select(key) == "learned":
+        return (f"The learned-reducer row is the shipped default ({sampler(learned)}: the reduction, N and steps "
+                f"chosen on validation, docs/study/REDUCER_STUDY.md; `lrvq evaluate --checkpoint {key}`).")
+    return (f"The learned-reducer row ({sampler(learned)}) is not the default: validation kept k-means "
+            f"(docs/study/REDUCER_STUDY.md); its N and steps are the cheapest learned setting within 1% of the best "
+            f"learned one in the validation study below (`lrvq evaluate --checkpoint {key} --select learned "
+            f"--samples {p['samples']} --steps {p['steps']}`).")
+
+
 def reducer_cost(key: str) -> list[str]:
     """The validation study of reductions against cost (bench/reducer_cost.py), when it was run."""
     c = load(f"{key}_reducer_cost_val")
@@ -296,8 +327,12 @@ def reducer_cost(key: str) -> list[str]:
     ns = sorted({r["samples"] for r in c["rows"]})
     cell = {(r["select"], r["steps"], r["samples"]): r for r in c["rows"]}
     lines = [f"**Reduction against cost, validation** ({c['num_agents']} agents; minADE/minFDE and seconds per agent on "
-             f"one thread; `{c['command']}`). Chosen: {c['chosen']['select']}, N = {c['chosen']['samples']}, "
-             f"{c['chosen']['steps']} steps ({c['chosen']['rule']}).", "",
+             f"one thread; `{c['command']}`). The rule picks: {c['chosen']['select']}, N = {c['chosen']['samples']}, "
+             f"{c['chosen']['steps']} steps ({c['chosen']['rule']})"
+             + (f"; among the learned rows alone: N = {c['chosen_learned']['samples']}, {c['chosen_learned']['steps']} steps"
+                if c.get("chosen_learned") else "")
+             + (f"; the shipped default: {default_select(key)}" if default_select(key) != c["chosen"]["select"] else "")
+             + ".", "",
              "| reduction | steps | " + " | ".join(f"N = {n}" for n in ns) + " |", "|---" * (len(ns) + 2) + "|"]
     for select in sorted({r["select"] for r in c["rows"]}):
         for st in steps:
@@ -345,6 +380,14 @@ def ethucy_sampler() -> str:
     return ", ".join(common) + (" (" + "; ".join(others) + ": chosen on validation, docs/study/SAMPLER_SETTINGS.md)" if others else "")
 
 
+def learned_cell(r: dict | None, h: str) -> str:
+    """A learned-reducer result with its N and steps, e.g. ``0.16/0.27 (N 20, 5 steps)``."""
+    if r is None:
+        return "-"
+    p = r["extra"]["params"]
+    return f"{cells(r['horizons'][h])} (N {p['samples']}, {p['steps']} steps)"
+
+
 def ethucy_section() -> list[str]:
     """One row per held-out scene: each scene has its own model, scored on (the first scenes
     of) its test split, with the baselines on exactly the same scenes."""
@@ -357,14 +400,14 @@ def ethucy_section() -> list[str]:
         limit = main["extra"].get("limit") if full is None or full["num_scenes"] != main["num_scenes"] else None
         base = f"subset_ethucy-{s}" if limit else f"baseline_ethucy-{s}"
         cv, sc = load(f"{base}_cv"), load(f"{base}_cv-sampled")
-        scene, uni, n20 = (load(f"ethucy-{s}_lrvq_{m}") for m in ("kmeans-scene", "uniform", "n20"))
+        scene, uni, n20, learned = (load(f"ethucy-{s}_lrvq_{m}") for m in ("kmeans-scene", "uniform", "n20", "learned"))
         h = "4.8"
 
         def both(r):  # per-agent and joint cells of one results file
             return f"{cells(r['horizons'][h])} | {cells(r['horizons'][h], JOINT, r)}" if r else "- | -"
 
         rows.append(f"| {s} | {main['num_agents']} agents, {main['num_scenes']} scenes{' (first ' + str(limit) + ')' if limit else ' (all)'} | "
-                    f"{cells(main['horizons'][h])} | {both(scene)} | {both(uni)} | {both(n20)} | "
+                    f"{cells(main['horizons'][h])} | {learned_cell(learned, h)} | {both(scene)} | {both(uni)} | {both(n20)} | "
                     f"{cells(cv['horizons'][h]) if cv else '-'} | {both(sc)} | "
                     f"*{MART_ETHUCY[s][0]:.2f}/{MART_ETHUCY[s][1]:.2f}* |")
     verdicts = []
@@ -387,11 +430,16 @@ def ethucy_section() -> list[str]:
     lines = ["## ETH/UCY (leave one scene out, metres; not in the paper)", "",
              "One model per held-out scene, trained on the other scenes (Social-GAN split, windows with at "
              f"least 2 pedestrians). {scored} minADE/minFDE at 4.8 s, K = 20, {ethucy_sampler()}.", "",
-             "| held-out scene | scored | lrvq 200 -> 20 k-means (per agent) | lrvq scene k-means | joint "
+             "| held-out scene | scored | lrvq 200 -> 20 k-means (per agent) | lrvq learned reducer (per agent) "
+             "| lrvq scene k-means | joint "
              "| lrvq 20 uniform of 200 | joint | lrvq N = K = 20 | joint "
              "| CV (1 sample) | sampled CV (K=20) | joint | *published: MART (full test)* |",
-             "|---" * 13 + "|", *rows, "",
-             "Joint columns belong to the column on their left. " + NOT_COHERENT
+             "|---" * 14 + "|", *rows, "",
+             "Joint columns belong to the column on their left. The learned reducer is not these models' default "
+             "(docs/study/REDUCER_STUDY.md: ETH/UCY's provided validation split shares recordings with training, so it "
+             "cannot choose a trained reducer); its N and steps (in the cell) are the cheapest learned setting within 1% "
+             "of the best learned one on validation (`lrvq evaluate --checkpoint ethucy-<scene> --select learned "
+             "--samples N --steps S`). " + NOT_COHERENT
              + (" Scenes without a scene k-means entry were scored before it existed." if partial else ""), ""]
     if verdicts:
         lines += ["Best scene-coherent lrvq row against sampled constant velocity, joint minADE/minFDE at 4.8 s "
@@ -528,20 +576,20 @@ SDD_MISSED = (
 # ----------------------------------------------------------------------------- README.md
 
 # The README's one results table: the shipped models on their whole test splits, with the
-# defaults a user gets. One row per entry: (dataset label, results file in docs/results without
-# .json, horizon in s, key of PAPER / BEST_PUBLISHED, or None). To add a row (a new shipped
-# model, or another reducer of the same model, e.g. a learned one), add an entry here, write its
-# results file with the command that makes it, and rerun `python bench/write_results.py`.
+# defaults a user gets (default_name: the learned reducer's file where validation chose it, else
+# k-means), beside the paper's protocol (k-means) and the learned reducer. One row per entry:
+# (dataset label, results key in docs/results, horizon in s, key of PAPER / BEST_PUBLISHED, or
+# None). To add a row, add an entry here, write its results files with the commands that make
+# them, and rerun `python bench/write_results.py`.
 README_ROWS = [
-    ("SDD (px, 4.8 s)", "sdd_lrvq_learned", "4.8", "sdd"),
-    ("SDD, the paper's protocol: k-means (px, 4.8 s)", "sdd_lrvq_kmeans", "4.8", "sdd"),
-    ("NFL (m, 3.2 s)", "nfl_lrvq_kmeans", "3.2", "nfl"),
-    ("nba-cle, 14 games: **not** LED's NBA benchmark (m, 4 s)", "nba-cle_lrvq_kmeans", "4.0", None),
-    ("ETH/UCY eth (m, 4.8 s)", "ethucy-eth_lrvq_kmeans", "4.8", "ethucy-eth"),
-    ("ETH/UCY hotel (m, 4.8 s)", "ethucy-hotel_lrvq_kmeans", "4.8", "ethucy-hotel"),
-    ("ETH/UCY univ (m, 4.8 s)", "ethucy-univ_lrvq_kmeans", "4.8", "ethucy-univ"),
-    ("ETH/UCY zara1 (m, 4.8 s)", "ethucy-zara1_lrvq_kmeans", "4.8", "ethucy-zara1"),
-    ("ETH/UCY zara2 (m, 4.8 s)", "ethucy-zara2_lrvq_kmeans", "4.8", "ethucy-zara2"),
+    ("SDD (px, 4.8 s)", "sdd", "4.8", "sdd"),
+    ("NFL (m, 3.2 s)", "nfl", "3.2", "nfl"),
+    ("nba-cle, 14 games: **not** LED's NBA benchmark (m, 4 s)", "nba-cle", "4.0", None),
+    ("ETH/UCY eth (m, 4.8 s)", "ethucy-eth", "4.8", "ethucy-eth"),
+    ("ETH/UCY hotel (m, 4.8 s)", "ethucy-hotel", "4.8", "ethucy-hotel"),
+    ("ETH/UCY univ (m, 4.8 s)", "ethucy-univ", "4.8", "ethucy-univ"),
+    ("ETH/UCY zara1 (m, 4.8 s)", "ethucy-zara1", "4.8", "ethucy-zara1"),
+    ("ETH/UCY zara2 (m, 4.8 s)", "ethucy-zara2", "4.8", "ethucy-zara2"),
 ]
 # Published ADE20/FDE20 (per agent, best of 20), from ../shared/ANCHORS.md. PAPER: the LRVQ paper
 # (it reports no ETH/UCY; its NFL row is the 2017 season only, ours mixes 2017 with 2018-19 plays).
@@ -569,18 +617,25 @@ def sampler(r: dict) -> str:
 
 def readme_table() -> list[str]:
     """The README's results table (README_ROWS): a row whose results file is missing is left out."""
-    lines = ["| dataset (unit, horizon) | test agents | **lrvq**, shipped model | its sampler | sampled CV "
-             "| LRVQ paper | best published |", "|---|---|---|---|---|---|---|"]
-    for label, name, h, published in README_ROWS:
+    lines = ["| dataset (unit, horizon) | test agents | **lrvq**, shipped default | its sampler | lrvq, k-means "
+             "(the paper's protocol) | lrvq, learned reducer | sampled CV | LRVQ paper | best published |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, key, h, published in README_ROWS:
+        name = default_name(key)
         r = load(name)
         if r is None:
             continue
-        if r["extra"].get("limit"):
-            raise ValueError(f"{name}: scored on the first {r['extra']['limit']} scenes only; the README shows whole test splits")
-        cv = load("baseline_" + r["dataset"].replace(":", "-") + "_cv-sampled") or load(f"baseline_{name.split('_lrvq')[0]}_cv-sampled")
+        for other in (r, load(f"{key}_lrvq_kmeans"), load(f"{key}_lrvq_learned")):
+            if other is not None and other["extra"].get("limit"):
+                raise ValueError(f"{key}: scored on the first {other['extra']['limit']} scenes only; "
+                                 "the README shows whole test splits")
+        km, learned = load(f"{key}_lrvq_kmeans"), load(f"{key}_lrvq_learned")
+        cv = load("baseline_" + r["dataset"].replace(":", "-") + "_cv-sampled") or load(f"baseline_{key}_cv-sampled")
         paper = PAPER.get(published or "")
         best = BEST_PUBLISHED.get(published or "")
         lines.append(f"| {label} | {r['num_agents']:,} | **{cells(r['horizons'][h]).replace('/', ' / ')}** | {sampler(r)} | "
+                     f"{cells(km['horizons'][h]).replace('/', ' / ') if km else '-'} | "
+                     f"{learned_cell(learned, h).replace('/', ' / ') if learned else '-'} | "
                      f"{cells(cv['horizons'][h]).replace('/', ' / ') if cv else '-'} | "
                      f"{f'*{paper[0]:.2f} / {paper[1]:.2f}*' if paper else '-'} | "
                      f"{f'*{best[1]:.2f} / {best[2]:.2f}* ({best[0]})' if best else '-'} |")
@@ -637,7 +692,7 @@ def benchmarks_page() -> list[str]:
               "(bench/rescore_all.py runs it for every model; files scored with several selections of one draw "
               "give the draw's time).", "",
               "| model | test agents | sampler | threads | CPU | seconds | ms per agent |", "|---|---|---|---|---|---|---|"]
-    for label, name, _, _ in README_ROWS:
+    for name in (n for _, key, _, _ in README_ROWS for n in dict.fromkeys((default_name(key), f"{key}_lrvq_kmeans"))):
         r = load(name)
         if r is None or "seconds" not in r["extra"]:
             continue
@@ -677,8 +732,7 @@ def benchmarks_page() -> list[str]:
                          f"{r['scenes_per_s']:,.0f} | {r['agents_per_s']:,.0f} | {vs} |")
         lines.append("")
     budgets = []
-    for _, name, _, _ in README_ROWS:
-        key = name.split("_lrvq")[0]
+    for _, key, _, _ in README_ROWS:
         t = load(f"{key}_training")
         if t and "vqvae" in t and "prior" in t:
             cpu = [t[k].get("cpu_seconds") for k in ("vqvae", "prior")]
@@ -747,6 +801,7 @@ def results_page() -> list[str]:
 REDUCER_TARGETS = (("sdd", "4.8", "SDD ADE20/FDE20 at 4.8 s (px), shipped default", 7.40, 11.80),
                    ("nfl", "3.2", "NFL ADE20/FDE20 at 3.2 s (m), shipped default", 0.88, 1.55),
                    ("nba-cle", "4.0", "nba-cle ADE20/FDE20 at 4 s (m), shipped default", 0.85, 1.12))
+ETHUCY_REDUCER_TARGET = (0.22, 0.38)  # five-scene average of the shipped defaults
 REDUCER_JOINT_TARGET = ("sdd", "4.8", "SDD joint ADE20/FDE20 at 4.8 s (px), best scene-coherent row", 9.0, 16.0)
 
 
@@ -758,12 +813,20 @@ def reducer_targets_section() -> list[str]:
              "reducer, else k-means; docs/study/REDUCER_STUDY.md).", "",
              "| target | at most | shipped | status |", "|---|---|---|---|"]
     for key, h, name, ta, tf in REDUCER_TARGETS:
-        r = load(f"{key}_lrvq_learned") or load(f"{key}_lrvq_kmeans")
+        r = load(default_name(key))
         if r is None or h not in r["horizons"]:
             continue
         a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
         lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | "
                      f"{_pair_status(a, f, ta, tf, r['unit'])} |")
+    each = [load(default_name(f"ethucy-{s}")) for s in ETHUCY]
+    if all(r is not None and "4.8" in r["horizons"] for r in each):
+        a = sum(r["horizons"]["4.8"]["ade"] for r in each) / len(each)
+        f = sum(r["horizons"]["4.8"]["fde"] for r in each) / len(each)
+        ta, tf = ETHUCY_REDUCER_TARGET
+        selects = sorted({r["extra"]["params"]["select"] for r in each})
+        lines.append(f"| ETH/UCY five-scene average ADE20/FDE20 at 4.8 s (m), shipped defaults ({', '.join(selects)}) | "
+                     f"{ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {_pair_status(a, f, ta, tf, 'm')} |")
     key, h, name, ta, tf = REDUCER_JOINT_TARGET
     coh = [r for r in (load(f"{key}_lrvq_{m}") for m in ("learned-scene", "kmeans-scene", "medoid-scene", "uniform"))
            if r is not None and r["horizons"][h].get("joint_ade") is not None]

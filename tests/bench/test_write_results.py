@@ -99,12 +99,16 @@ def test_readme_table_has_a_row_per_scored_entry_with_the_published_rows_beside_
     lines = wr.readme_table()
     assert len(lines) == 3  # header, rule, the one entry with a results file
     row = lines[2]
-    assert row.startswith("| SDD, the paper's protocol: k-means (px, 4.8 s) | 1,234 | **8.22 / 13.68** | "
-                          "200 -> 20 kmeans, 20 steps, T 0.8 | 11.47 / 20.88 |")
+    assert row.startswith("| SDD (px, 4.8 s) | 1,234 | **8.22 / 13.68** | 200 -> 20 kmeans, 20 steps, T 0.8 | "
+                          "8.22 / 13.68 | - | 11.47 / 20.88 |")  # no validation table here: the default is k-means
     assert "*7.86 / 12.68*" in row and "*7.03 / 10.65* (PPT)" in row
-    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, select="learned")  # the shipped default, first
-    lines = wr.readme_table()
-    assert len(lines) == 4 and lines[2].startswith("| SDD (px, 4.8 s) | 1,234 | **8.00 / 13.00** | 200 -> 20 learned")
+    _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, select="learned", steps=10)
+    row = wr.readme_table()[2]  # the learned reducer beside the default, with its N and steps
+    assert row.startswith("| SDD (px, 4.8 s) | 1,234 | **8.22 / 13.68** |") and "| 8.00 / 13.00 (N 200, 10 steps) |" in row
+    table = wr.TABLE = Path("sample_steps.json")  # validation chose the reducer: it is the default
+    table.write_text(json.dumps({"models": {"sdd": {"steps": 10, "select": "learned"}}}))
+    row = wr.readme_table()[2]
+    assert row.startswith("| SDD (px, 4.8 s) | 1,234 | **8.00 / 13.00** | 200 -> 20 learned, 10 steps | 8.22 / 13.68 |")
     _scored(wr, "sdd_lrvq_learned", "sdd", "4.8", 8.0, 13.0, limit=40)
     with pytest.raises(ValueError, match="first 40 scenes only"):
         wr.readme_table()
@@ -145,8 +149,9 @@ def test_the_main_command_prints_the_readme_sdd_row(real_wr):
     main = re.findall(r"```bash\n(.*?)```", readme, flags=re.S)[0]
     evaluate = re.search(r"lrvq evaluate ([^&]*)", main).group(1).split()
     assert evaluate == ["--checkpoint", "sdd", "--output", "results/sdd.json"]  # defaults only: no --steps etc.
-    label, name, h, _ = real_wr.README_ROWS[0]
-    r = real_wr.load(name)
+    label, key, h, _ = real_wr.README_ROWS[0]
+    assert key == "sdd"
+    r = real_wr.load(real_wr.default_name(key))
     params, defaults = r["extra"]["params"], validated_sampling(resolve_checkpoint("sdd"))
     assert r["extra"]["checkpoint"] == "sdd" and not r["extra"].get("limit") and r["split"] == "test"
     assert (params["samples"], params["select"], r["k"]) == (defaults.get("samples", 200), defaults.get("select", "kmeans"), 20)
