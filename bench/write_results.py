@@ -819,13 +819,18 @@ def reducer_targets_section() -> list[str]:
         a, f = r["horizons"][h]["ade"], r["horizons"][h]["fde"]
         lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | "
                      f"{_pair_status(a, f, ta, tf, r['unit'])} |")
-    each = [load(default_name(f"ethucy-{s}")) for s in ETHUCY]
-    if all(r is not None and "4.8" in r["horizons"] for r in each):
+    for what, names in (("shipped defaults", [default_name(f"ethucy-{s}") for s in ETHUCY]),
+                        ("learned reducer, not the default", [f"ethucy-{s}_lrvq_learned" for s in ETHUCY])):
+        each = [load(n) for n in names]
+        if not all(r is not None and "4.8" in r["horizons"] for r in each):
+            continue
+        if what.startswith("learned") and all(default_select(f"ethucy-{s}") == "learned" for s in ETHUCY):
+            continue  # the defaults' row is this one
         a = sum(r["horizons"]["4.8"]["ade"] for r in each) / len(each)
         f = sum(r["horizons"]["4.8"]["fde"] for r in each) / len(each)
         ta, tf = ETHUCY_REDUCER_TARGET
         selects = sorted({r["extra"]["params"]["select"] for r in each})
-        lines.append(f"| ETH/UCY five-scene average ADE20/FDE20 at 4.8 s (m), shipped defaults ({', '.join(selects)}) | "
+        lines.append(f"| ETH/UCY five-scene average ADE20/FDE20 at 4.8 s (m), {what} ({', '.join(selects)}) | "
                      f"{ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | {_pair_status(a, f, ta, tf, 'm')} |")
     key, h, name, ta, tf = REDUCER_JOINT_TARGET
     coh = [r for r in (load(f"{key}_lrvq_{m}") for m in ("learned-scene", "kmeans-scene", "medoid-scene", "uniform"))
