@@ -770,8 +770,53 @@ scene-coherent selections. Each results file records its machine under `extra.ma
 """
 
 
+# The reducer each shipped model carries: its training run's log in docs/logs/<run>/reducer/
+REDUCER_RUNS = {"sdd": "sdd-reducer-attend-e150", "nfl": "nfl-reducer-attend", "nba-cle": "nba-cle-reducer-attend",
+                **{f"ethucy-{s}": f"ethucy-{s}-reducer-attend" for s in ETHUCY}}
+
+
+def reducer_summary() -> list[str]:
+    """One row per shipped model: its reducer's validation against k-means of the same guesses (best epoch of
+    its training log), what the validation cost study picks, the learned and k-means rows on test, the default."""
+    rows = []
+    for key, run in REDUCER_RUNS.items():
+        log = Path("docs/logs") / run / "reducer" / "log.jsonl"
+        if not log.exists():
+            continue
+        scored = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        best = min((r for r in scored if "val_score" in r), key=lambda r: r["val_score"])
+        c, learned, km = load(f"{key}_reducer_cost_val"), load(f"{key}_lrvq_learned"), load(f"{key}_lrvq_kmeans")
+        h = max(km["horizons"], key=float) if km else None
+
+        def pct(a: float, b: float) -> str:
+            return f"{100 * (a / b - 1):+.1f}%"
+
+        val = (f"{pct(best['val_ade'], best['val_kmeans_ade'])} / {pct(best['val_fde'], best['val_kmeans_fde'])} "
+               f"(epoch {best['epoch']} of {len(scored)})")
+        pick = (f"{c['chosen']['select']}, N {c['chosen']['samples']}, {c['chosen']['steps']} steps" if c else "-")
+        test_l = learned_cell(learned, h) if learned and h else "-"
+        test_k = cells(km["horizons"][h]) if km else "-"
+        gap = (f"{pct(learned['horizons'][h]['ade'], km['horizons'][h]['ade'])} / "
+               f"{pct(learned['horizons'][h]['fde'], km['horizons'][h]['fde'])}" if learned and km else "-")
+        rows.append(f"| {key} | `{run}` | {val} | {pick} | {test_l} | {test_k} | {gap} | {default_select(key)} |")
+    if not rows:
+        return []
+    return ["## The learned reducer on every shipped model", "",
+            "Each shipped file carries a trained reducer (stage 3, design attend; docs/study/REDUCER_STUDY.md). "
+            "Validation: the best epoch of its training run (log in docs/logs/<run>/reducer/), per-agent minADE / "
+            "minFDE against k-means of the same cached validation guesses. The cost study: `bench/reducer_cost.py` on "
+            "the first validation scenes, a fresh draw (its section below each dataset). Test: the whole split at the "
+            "last horizon; the learned row at the cheapest learned setting within 1% of the best learned one; k-means "
+            "is the paper's protocol. The default follows the rule of docs/study/REDUCER_STUDY.md: the cost study's "
+            "pick, except on ETH/UCY, whose provided validation split shares recordings with training and so cannot "
+            "choose a trained reducer (there k-means stays the default until a leave-one-location-out study).", "",
+            "| model | reducer run | validation: learned vs k-means | cost study picks | test: learned | "
+            "test: k-means | learned vs k-means on test | default |", "|---" * 8 + "|", *rows, ""]
+
+
 def results_page() -> list[str]:
     out = [RESULTS_INTRO]
+    out += reducer_summary()
     out += dataset_section("SDD (TrajNet split, pixels)", "sdd", "sdd", "The shipped model `--checkpoint sdd`.")
     out += dataset_section("NFL (metres)", "nfl", "nfl",
                            "Our NFL data mixes 2017 with 2018-19 plays (see the data README); the paper's row uses "
