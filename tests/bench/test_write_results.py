@@ -165,3 +165,18 @@ def test_the_main_command_prints_the_readme_sdd_row(real_wr):
 def test_readme_is_a_page(real_wr):
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150
+
+
+def test_reducer_summary_compares_the_learned_and_kmeans_rows_and_names_the_default(wr):
+    folder = Path("docs/logs/nfl-reducer-attend/reducer")
+    folder.mkdir(parents=True)
+    rows = [{"epoch": 1, "val_score": 3.0, "val_ade": 1.0, "val_fde": 2.0, "val_kmeans_ade": 1.0, "val_kmeans_fde": 2.0},
+            {"epoch": 2, "val_score": 2.7, "val_ade": 0.9, "val_fde": 1.8, "val_kmeans_ade": 1.0, "val_kmeans_fde": 2.0}]
+    (folder / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    _scored(wr, "nfl_lrvq_kmeans", "nfl", "3.2", 1.0, 2.0)
+    _scored(wr, "nfl_lrvq_learned", "nfl", "3.2", 0.9, 1.5, select="learned", samples=100)
+    lines = wr.reducer_summary()
+    row = _row(lines, "nfl")
+    assert "| -10.0% / -10.0% (epoch 2 of 2) |" in row and "| 0.90/1.50 (N 100, 20 steps) | 1.00/2.00 |" in row
+    assert row.endswith("| -10.0% / -25.0% | kmeans |")  # no validation table here: k-means is the default
+    assert not any(line.startswith("| sdd") for line in lines)  # no log, no row
