@@ -31,7 +31,7 @@ from lrvq.evaluation.report import (evaluate_modes, evaluate_predictor, format_f
                                    write_json)
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
 from lrvq.sampling import is_scene_coherent, parse_selects
-from lrvq.weights import resolve_checkpoint, validated_sampling
+from lrvq.weights import is_shipped, resolve_checkpoint, validated_sampling
 
 __all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot"]
 
@@ -348,7 +348,8 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     path = resolve_checkpoint(str(name_or_path))
     model, meta = load_forecaster(path, str(device))
     chosen = validated_sampling(path)
-    settings = chosen or recorded_sampling(meta)
+    shipped = is_shipped(path)
+    settings = chosen if shipped else recorded_sampling(meta)
     if "steps" in settings:  # a shipped model's from validation; a reducer run's: its guesses were drawn so
         model.sample_steps = min(settings["steps"], model.diffusion.steps)
     model.sample_temperature = float(temperature if temperature is not None else settings.get("temperature", 1.0))
@@ -364,7 +365,7 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     forecaster = Forecaster(model, meta, str(name_or_path))
     if "select" in chosen:
         forecaster.default_select = chosen["select"]
-    elif chosen:  # a shipped model uses its reducer by default only where its validation entry says so
+    elif shipped:  # a shipped model uses its reducer by default only where its validation entry says so
         forecaster.default_select = "kmeans"
     if "samples" in chosen:
         forecaster.default_samples = chosen["samples"]

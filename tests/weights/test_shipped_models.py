@@ -201,12 +201,14 @@ def test_a_shipped_reducer_is_the_default_only_where_its_validation_entry_says_s
     source = resolve_checkpoint("nfl")
     for stem in ("a", "b"):
         shutil.copy(source, tmp_path / f"{stem}.safetensors")
+    shutil.copy(source, tmp_path / "c.safetensors")  # shipped, with no entry at all
     entries = {"a": {"steps": 3}, "b": {"steps": 3, "select": "learned", "samples": 50}}
     (tmp_path / "sample_steps.json").write_text(json.dumps({"models": entries}))
     monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
-    a, b = lrvq.load("a"), lrvq.load("b")
+    a, b, c = lrvq.load("a"), lrvq.load("b"), lrvq.load("c")
     assert a.model.reducer is not None and (a.default_select, a.default_samples) == ("kmeans", 200)
     assert (b.default_select, b.default_samples) == ("learned", 50)
+    assert c.model.reducer is not None and c.default_select == "kmeans"
     other = tmp_path / "user" / "a.safetensors"
     other.parent.mkdir()
     shutil.copy(source, other)

@@ -12,6 +12,11 @@ def shipped() -> list[str]:
     return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
 
 
+def is_shipped(checkpoint: str | Path) -> bool:
+    """Whether a checkpoint file is one of the shipped models (a file of this package's weights folder)."""
+    return Path(checkpoint).resolve().parent == WEIGHTS_DIR
+
+
 def validated_sampling(checkpoint: str | Path) -> dict:
     """The sampler settings chosen for a shipped model on its VALIDATION split, recorded in
     ``sample_steps.json`` next to the weights: ``{"steps": int}`` and, where validation chose
@@ -24,7 +29,7 @@ def validated_sampling(checkpoint: str | Path) -> dict:
     Empty for any other checkpoint, which keeps its config's ``prior.sample_steps``, T = 1 and plain k-means."""
     path = Path(checkpoint).resolve()
     table = WEIGHTS_DIR / "sample_steps.json"
-    if path.parent != WEIGHTS_DIR or not table.is_file():
+    if not is_shipped(path) or not table.is_file():
         return {}
     entry = json.loads(table.read_text()).get("models", {}).get(path.stem)
     if not entry:
