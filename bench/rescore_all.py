@@ -44,10 +44,11 @@ BASELINES = ("cv", "cv-sampled")
 
 
 def selects() -> tuple[str, ...]:
-    """Every N = 200 -> 20 selection: per-agent k-means and the scene-level ones."""
-    from lrvq.sampling import SCENE_COHERENT
+    """Every N = 200 -> 20 selection of the paper's sampler: per-agent k-means and the scene-level ones (not the
+    learned reducer's, whose N and steps are chosen per model: ``lrvq evaluate --select learned``)."""
+    from lrvq.sampling import LEARNED, SCENE_COHERENT
 
-    return tuple(s for s in SCENE_COHERENT if s != "none")
+    return tuple(s for s in SCENE_COHERENT if s != "none" and s not in LEARNED)
 
 
 def is_complete(path: Path, agents: int, limit: int | None, lrvq_file: bool = False) -> bool:
