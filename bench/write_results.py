@@ -182,17 +182,38 @@ NOT_COHERENT = ("`-` in a joint column: the K samples are not scene-coherent (pe
                 "is one scene future and no joint number exists.")
 
 
+def collisions(r: dict, h: str) -> str:
+    """A scene-coherent row's collision rate at horizon ``h`` with the truth's beside it, e.g. ``4.1% (truth 0.9%)``;
+    ``-`` where the file has none (not scene-coherent, or scored before the rate was recorded)."""
+    c = r["horizons"][h]
+    if c.get("collision_rate") is None:
+        return "-"
+    return f"{100 * c['collision_rate']:.1f}% (truth {100 * c['truth_collision_rate']:.1f}%)"
+
+
+def collision_note(rows: list[tuple[str, dict]]) -> str:
+    """How the collision column is measured (the threshold the files record)."""
+    scored = [r for _, r in rows if r["extra"].get("collision_threshold") is not None]
+    if not scored:
+        return ""
+    r = scored[0]
+    return (f"Collisions: the share of joint forecasts (one sample index across the scene's agents) in which two agents "
+            f"come closer than {r['extra']['collision_threshold']:g} {r['unit']} at the same step within the horizon, "
+            f"with the ground truth's own share beside it (docs/METHOD.md#metrics); `-`: not scene-coherent, or scored "
+            f"before the rate was recorded.")
+
+
 def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:
     horizons = sorted(rows[0][1]["horizons"], key=float)
     lines = ["| method | " + " | ".join(f"{h} s" for h in horizons) + " | joint at "
-             + horizons[-1] + " s |", "|---" * (len(horizons) + 2) + "|"]
+             + horizons[-1] + " s | collisions |", "|---" * (len(horizons) + 3) + "|"]
     for label, r in rows:
         hs = r["horizons"]
         lines.append(f"| {label} | " + " | ".join(cells(hs[h]) for h in horizons)
-                     + f" | {cells(hs[horizons[-1]], JOINT, r)} |")
+                     + f" | {cells(hs[horizons[-1]], JOINT, r)} | {collisions(r, horizons[-1])} |")
     for label, values in published:
         lines.append(f"| *published:* {label} | " + " | ".join(
-            f"*{values[h][0]:.2f}/{values[h][1]:.2f}*" if h in values else "-" for h in horizons) + " | - |")
+            f"*{values[h][0]:.2f}/{values[h][1]:.2f}*" if h in values else "-" for h in horizons) + " | - | - |")
     return lines
 
 
@@ -257,6 +278,8 @@ def dataset_section(title: str, key: str, spec_name: str, note: str) -> list[str
     lines += method_table(rows, PUBLISHED.get(key, []))
     if any(not coherent(r) for _, r in rows):
         lines += ["", NOT_COHERENT]
+    if collision_note(rows):
+        lines += ["", collision_note(rows)]
     horizons = sorted(main["horizons"], key=float)
     if len(horizons) > 1:  # the table above gives joint numbers at the last horizon only
         lines += ["", "Joint (scene-level) minADE/minFDE at every horizon, scene-coherent rows:", "",
@@ -444,6 +467,14 @@ def ethucy_section() -> list[str]:
     if verdicts:
         lines += ["Best scene-coherent lrvq row against sampled constant velocity, joint minADE/minFDE at 4.8 s "
                   "(n20 = N = K = 20): " + " ".join(verdicts), ""]
+    rates, scored = [], []
+    for s in ETHUCY:
+        each = [(m, r) for m in ("kmeans-scene", "n20") if (r := load(f"ethucy-{s}_lrvq_{m}")) and collisions(r, "4.8") != "-"]
+        scored += [r for _, r in each]
+        if each:
+            rates.append(f"{s}: " + ", ".join(f"{m} {collisions(r, '4.8')}" for m, r in each))
+    if rates:
+        lines += [collision_note([("", r) for r in scored]) + " At 4.8 s: " + "; ".join(rates) + ".", ""]
     budgets = []
     for s in ETHUCY:
         t = load(f"ethucy-{s}_training")
@@ -686,7 +717,8 @@ def benchmarks_page() -> list[str]:
              "docs/study/BENCHMARKS.md.", ""]
     lines += ["## The README's commands", "", *readme_times(), ""]
     lines += ["## Evaluating a shipped model on its whole test split", "",
-              "Wall time of the forecasting pass (N = 200 guesses per agent reduced to K = 20, the shipped defaults; the "
+              "Wall time of the forecasting pass (the shipped defaults, and the paper's protocol of 200 guesses per agent "
+              "reduced to K = 20 by k-means where they differ: the sampler column; the "
               "reconstruction and prior-accuracy reports add about a minute), from the results file's `extra.seconds`. "
               "Command: `lrvq evaluate --checkpoint NAME --threads T --output docs/results/NAME_lrvq_kmeans.json` "
               "(bench/rescore_all.py runs it for every model; files scored with several selections of one draw "

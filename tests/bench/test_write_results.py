@@ -180,3 +180,13 @@ def test_reducer_summary_compares_the_learned_and_kmeans_rows_and_names_the_defa
     assert "| -10.0% / -10.0% (epoch 2 of 2) |" in row and "| 0.90/1.50 (N 100, 20 steps) | 1.00/2.00 |" in row
     assert row.endswith("| -10.0% / -25.0% | kmeans |")  # no validation table here: k-means is the default
     assert not any(line.startswith("| sdd") for line in lines)  # no log, no row
+
+
+def test_a_scene_coherent_row_shows_its_collision_rate_beside_the_truths(wr):
+    body = {"unit": "m", "horizons": {"4.8": {"ade": 0.2, "fde": 0.4, "joint_ade": 0.3, "joint_fde": 0.6,
+                                               "collision_rate": 0.041, "truth_collision_rate": 0.009}},
+            "extra": {"collision_threshold": 0.1, "coherent": True}}
+    assert wr.collisions(body, "4.8") == "4.1% (truth 0.9%)"
+    assert "closer than 0.1 m" in wr.collision_note([("scene k-means", body)])
+    older = {"unit": "m", "horizons": {"4.8": {"ade": 0.2, "fde": 0.4}}, "extra": {}}  # scored before the rate existed
+    assert wr.collisions(older, "4.8") == "-" and wr.collision_note([("k-means", older)]) == ""
