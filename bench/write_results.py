@@ -917,13 +917,15 @@ def reducer_targets_section() -> list[str]:
         a, f = r["horizons"][h]["joint_ade"], r["horizons"][h]["joint_fde"]
         lines.append(f"| {name} ({r['extra']['params']['select']}) | {ta:.2f}/{tf:.2f} | {a:.2f}/{f:.2f} | "
                      f"{_pair_status(a, f, ta, tf, r['unit'], 'joint ')} |")
-    c = load(f"{key}_reducer_cost_val")
-    if c is not None:
+    for key, label in (("sdd", "SDD"), ("nba-cle", "nba-cle")):  # the models whose default changed (both were 20 steps)
+        c = load(f"{key}_reducer_cost_val")
+        if c is None or default_select(key) != c["chosen"]["select"]:
+            continue
         old = next((r for r in c["rows"] if (r["select"], r["samples"], r["steps"]) == ("kmeans", 200, 20)), None)
         if old is not None:
             ratio = c["chosen"]["seconds_per_agent"] / old["seconds_per_agent"]
-            lines.append(f"| SDD default's seconds per agent against the old default (k-means, 200, 20 steps), validation "
-                         f"| 1.00 (aim 0.50) | {ratio:.2f} | {'met' if ratio <= 1 else '**missed**'}"
+            lines.append(f"| {label} default's seconds per agent against the old default (k-means, 200, 20 steps), "
+                         f"validation | 1.00 (aim 0.50) | {ratio:.2f} | {'met' if ratio <= 1 else '**missed**'}"
                          f"{'' if ratio <= 0.5 else ', aim of half missed'} |")
     return lines + [""]
 
