@@ -469,12 +469,15 @@ def ethucy_section() -> list[str]:
                   "(n20 = N = K = 20): " + " ".join(verdicts), ""]
     rates, scored = [], []
     for s in ETHUCY:
-        each = [(m, r) for m in ("kmeans-scene", "n20") if (r := load(f"ethucy-{s}_lrvq_{m}")) and collisions(r, "4.8") != "-"]
+        each = [(m, r) for m in ("kmeans-scene", "learned-scene", "n20")
+                if (r := load(f"ethucy-{s}_lrvq_{m}")) and collisions(r, "4.8") != "-"]
         scored += [r for _, r in each]
         if each:
-            rates.append(f"{s}: " + ", ".join(f"{m} {collisions(r, '4.8')}" for m, r in each))
+            rates.append(f"{s}: " + ", ".join(f"{m} joint {cells(r['horizons']['4.8'], JOINT, r)}, collisions "
+                                              f"{collisions(r, '4.8')}" for m, r in each))
     if rates:
-        lines += [collision_note([("", r) for r in scored]) + " At 4.8 s: " + "; ".join(rates) + ".", ""]
+        lines += [collision_note([("", r) for r in scored]) + " At 4.8 s (learned-scene: the reducer's joint head, "
+                  "eth's file only, 200 guesses at 10 steps; not a default): " + "; ".join(rates) + ".", ""]
     budgets = []
     for s in ETHUCY:
         t = load(f"ethucy-{s}_training")
