@@ -314,8 +314,7 @@ def recorded_sampling(meta: dict[str, Any]) -> dict[str, Any]:
     and validated; ``{}`` for other checkpoints."""
     if meta.get("stage") != "reducer":
         return {}
-    return {k: (math.inf if k == "speed_cap" and v is None else v)
-            for k, v in meta.get("sampling", {}).items() if v is not None or k == "speed_cap"}
+    return {k: v for k, v in meta.get("sampling", {}).items() if v is not None}  # speed_cap None: no cap, load's default
 
 
 def load(name_or_path: str | Path, device: str | torch.device = "cpu",
