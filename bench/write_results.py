@@ -810,6 +810,11 @@ REDUCER_RUNS = {"sdd": "sdd-reducer-attend-e150", "nfl": "nfl-reducer-attend", "
                 **{f"ethucy-{s}": f"ethucy-{s}-reducer-attend" for s in ETHUCY}}
 
 
+def _pct(a: float, b: float) -> str:
+    """``a`` against ``b`` as a signed percentage, e.g. ``-6.1%``."""
+    return f"{100 * (a / b - 1):+.1f}%"
+
+
 def reducer_summary() -> list[str]:
     """One row per shipped model: its reducer's validation against k-means of the same guesses (best epoch of
     its training log), what the validation cost study picks, the learned and k-means rows on test, the default."""
@@ -823,16 +828,14 @@ def reducer_summary() -> list[str]:
         c, learned, km = load(f"{key}_reducer_cost_val"), load(f"{key}_lrvq_learned"), load(f"{key}_lrvq_kmeans")
         h = max(km["horizons"], key=float) if km else None
 
-        def pct(a: float, b: float) -> str:
-            return f"{100 * (a / b - 1):+.1f}%"
 
-        val = (f"{pct(best['val_ade'], best['val_kmeans_ade'])} / {pct(best['val_fde'], best['val_kmeans_fde'])} "
+        val = (f"{_pct(best['val_ade'], best['val_kmeans_ade'])} / {_pct(best['val_fde'], best['val_kmeans_fde'])} "
                f"(epoch {best['epoch']} of {len(scored)})")
         pick = (f"{c['chosen']['select']}, N {c['chosen']['samples']}, {c['chosen']['steps']} steps" if c else "-")
         test_l = learned_cell(learned, h) if learned and h else "-"
         test_k = cells(km["horizons"][h]) if km else "-"
-        gap = (f"{pct(learned['horizons'][h]['ade'], km['horizons'][h]['ade'])} / "
-               f"{pct(learned['horizons'][h]['fde'], km['horizons'][h]['fde'])}" if learned and km else "-")
+        gap = (f"{_pct(learned['horizons'][h]['ade'], km['horizons'][h]['ade'])} / "
+               f"{_pct(learned['horizons'][h]['fde'], km['horizons'][h]['fde'])}" if learned and km else "-")
         rows.append(f"| {key} | `{run}` | {val} | {pick} | {test_l} | {test_k} | {gap} | {default_select(key)} |")
     if not rows:
         return []
