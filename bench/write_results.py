@@ -197,10 +197,12 @@ def collision_note(rows: list[tuple[str, dict]]) -> str:
     if not scored:
         return ""
     r = scored[0]
+    last = lambda r: r["horizons"][max(r["horizons"], key=float)]  # noqa: E731
+    unscored = any(r["extra"].get("coherent") and last(r).get("collision_rate") is None for _, r in rows)
     return (f"Collisions: the share of joint forecasts (one sample index across the scene's agents) in which two agents "
             f"come closer than {r['extra']['collision_threshold']:g} {r['unit']} at the same step within the horizon, "
-            f"with the ground truth's own share beside it (docs/METHOD.md#metrics); `-`: not scene-coherent, or scored "
-            f"before the rate was recorded.")
+            f"with the ground truth's own share beside it (docs/METHOD.md#metrics); `-`: not scene-coherent"
+            + (", or scored before the rate was recorded." if unscored else "."))
 
 
 def method_table(rows: list[tuple[str, dict]], published: list) -> list[str]:

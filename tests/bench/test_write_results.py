@@ -190,3 +190,6 @@ def test_a_scene_coherent_row_shows_its_collision_rate_beside_the_truths(wr):
     assert "closer than 0.1 m" in wr.collision_note([("scene k-means", body)])
     older = {"unit": "m", "horizons": {"4.8": {"ade": 0.2, "fde": 0.4}}, "extra": {}}  # scored before the rate existed
     assert wr.collisions(older, "4.8") == "-" and wr.collision_note([("k-means", older)]) == ""
+    assert wr.collision_note([("scene k-means", body)]).endswith("`-`: not scene-coherent.")
+    unrated = {**older, "extra": {"coherent": True}}  # a scene-coherent row scored before the rate existed
+    assert wr.collision_note([("a", body), ("b", unrated)]).endswith("or scored before the rate was recorded.")
