@@ -197,8 +197,9 @@ def collision_note(rows: list[tuple[str, dict]]) -> str:
     if not scored:
         return ""
     r = scored[0]
-    last = lambda r: r["horizons"][max(r["horizons"], key=float)]  # noqa: E731
-    unscored = any(r["extra"].get("coherent") and last(r).get("collision_rate") is None for _, r in rows)
+    unscored = any(row["extra"].get("coherent")  # a scene-coherent row without the rate at its last horizon
+                   and row["horizons"][max(row["horizons"], key=float)].get("collision_rate") is None
+                   for _, row in rows)
     return (f"Collisions: the share of joint forecasts (one sample index across the scene's agents) in which two agents "
             f"come closer than {r['extra']['collision_threshold']:g} {r['unit']} at the same step within the horizon, "
             f"with the ground truth's own share beside it (docs/METHOD.md#metrics); `-`: not scene-coherent"
