@@ -830,8 +830,6 @@ def reducer_summary() -> list[str]:
         best = min((r for r in scored if "val_score" in r), key=lambda r: r["val_score"])
         c, learned, km = load(f"{key}_reducer_cost_val"), load(f"{key}_lrvq_learned"), load(f"{key}_lrvq_kmeans")
         h = max(km["horizons"], key=float) if km else None
-
-
         val = (f"{_pct(best['val_ade'], best['val_kmeans_ade'])} / {_pct(best['val_fde'], best['val_kmeans_fde'])} "
                f"(epoch {best['epoch']} of {len(scored)})")
         pick = (f"{c['chosen']['select']}, N {c['chosen']['samples']}, {c['chosen']['steps']} steps" if c else "-")
