@@ -50,7 +50,7 @@ def worker(spec: dict) -> list[dict]:
     except AttributeError:  # ... or the previous commit's internals
         from lrvq.data import load_dataset
         from lrvq.training.prior_stage import load_forecaster
-        from lrvq.weights import resolve_checkpoint
+        from lrvq.checkpoints import resolve_checkpoint
 
         load, test = (lambda c: load_forecaster(resolve_checkpoint(c))[0]), load_dataset("sdd", "test", data_dir=spec["data_dir"])
     from lrvq.evaluation.report import evaluate_predictor

@@ -31,7 +31,7 @@ def main() -> None:
     except AttributeError:  # a commit before the public API
         from lrvq.data import load_dataset
         from lrvq.training.prior_stage import load_forecaster
-        from lrvq.weights import resolve_checkpoint
+        from lrvq.checkpoints import resolve_checkpoint
 
         model, _ = load_forecaster(resolve_checkpoint(args.checkpoint))
         test = load_dataset("sdd", "test")

@@ -675,12 +675,12 @@ def test_a_crafted_huge_model_is_refused_quickly(w):
 def test_shipped_names_stay_in_the_weights_folder(w, tmp_path, monkeypatch):
     """U4: a name that is not a shipped model never resolves to a file outside the weights folder."""
     import lrvq
-    from lrvq.weights import WEIGHTS_DIR
+    from lrvq.resources import weights_dir
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     shutil.copy(w.prior / "best.safetensors", elsewhere / "x.safetensors")
-    escape = os.path.relpath(elsewhere / "x", WEIGHTS_DIR)  # "../../.../elsewhere/x"
+    escape = os.path.relpath(elsewhere / "x", weights_dir())  # "../../.../elsewhere/x"
     monkeypatch.chdir(w.root)
     with pytest.raises(FileNotFoundError, match=r"not the name of a shipped model"):
         lrvq.load(escape)

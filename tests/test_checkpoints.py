@@ -80,7 +80,7 @@ def test_weights_of_another_architecture_are_a_clear_error(tmp_path):
 
 def test_export_refuses_to_overwrite_its_source(tmp_path):
     from lrvq.files import OutputError
-    from lrvq.weights import export_checkpoint
+    from lrvq.checkpoints import export_checkpoint
 
     path = tmp_path / "last.safetensors"
     write_tensors(path, {**_weights(_mlp()), "optim.0.step": torch.tensor(1.0)}, {"stage": "prior"})
@@ -93,7 +93,7 @@ def test_export_refuses_to_overwrite_its_source(tmp_path):
 def test_export_drops_the_machines_data_folder(tmp_path):
     """An exported file carries no data path of the machine it was trained on; the rest of the
     config and the weights are kept."""
-    from lrvq.weights import export_checkpoint
+    from lrvq.checkpoints import export_checkpoint
 
     src = tmp_path / "run" / "best.safetensors"
     src.parent.mkdir()

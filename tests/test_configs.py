@@ -1,13 +1,14 @@
-"""configs/sdd.yaml, nba.yaml and nfl.yaml claim the authors' settings: check that they hold
+"""The bundled configs sdd.yaml, nba.yaml and nfl.yaml claim the authors' settings: check that they hold
 them (paper Sec. 4 "Implementation Details" and ../shared/METHOD.md)."""
 
 from pathlib import Path
 
 import pytest
 
+from lrvq import resources
 from lrvq.config import Config
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = resources.package_dir() / "configs"  # the bundled configs
 
 # dataset -> (epochs, batch, rank, milestones in epochs, prior epochs, prior lr)
 AUTHORS = {

@@ -22,7 +22,14 @@ import torch
 
 from lrvq import checks
 from lrvq.rng import SceneRNG
-from lrvq.checkpoints import check_dataset, dataset_family, info_from_dict, load_forecaster
+from lrvq.checkpoints import (
+    check_dataset,
+    dataset_family,
+    info_from_dict,
+    load_forecaster,
+    resolve_checkpoint,
+    validated_sampling,
+)
 from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation import model_report
@@ -31,7 +38,7 @@ from lrvq.evaluation.report import (evaluate_modes, evaluate_predictor, format_f
                                    write_json)
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
 from lrvq.sampling import is_scene_coherent, parse_selects
-from lrvq.weights import is_shipped, resolve_checkpoint, validated_sampling
+from lrvq.resources import is_shipped
 
 __all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot"]
 
@@ -300,7 +307,8 @@ def load_dataset(spec: str, split: str, data_dir: str | None = None, val_fractio
     ``spec``: ``sdd``, ``nfl``, ``nba``, ``nba-cle``, ``ethucy:<scene>`` or ``csv:<path>``;
     ``split``: ``train``, ``val``, ``fit`` (train minus val, cut by ``val_fraction`` and
     ``split_seed``, by whole scenes or, ``val_by="video"``, whole videos or games) or ``test``;
-    ``data_dir`` defaults to ``$LRVQ_DATA`` or ``../shared/data``. ``reader_options`` per
+    ``data_dir`` (else ``$LRVQ_DATA``) names a folder to read the dataset from; without one SDD and
+    ETH/UCY come from the package, NFL and nba-cle from the folder search (docs/DATASETS.md). ``reader_options`` per
     reader, e.g. ETH/UCY ``hold_out="zara"``: that training location leaves train and val and
     its whole recordings are ``test`` (cross-validation inside the training data).
     """

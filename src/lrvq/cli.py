@@ -25,6 +25,8 @@ from typing import Callable, Sequence
 from lrvq.config import HOLD_OUT_LOCATIONS
 
 Builder = Callable[[argparse.ArgumentParser], None]
+DATA_DIR_HELP = ("data folder, for every dataset (default: $LRVQ_DATA; else SDD and ETH/UCY from the package, "
+                 "NFL and nba-cle from the folder search: see 'lrvq data list')")
 
 # name -> (one-line help, builder), in registration order (the order ``--help`` lists them).
 COMMANDS: dict[str, tuple[str, Builder]] = {}
@@ -93,7 +95,7 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
         parser.add_argument("--split", default=split, choices=("train", "val", "fit", "test"),
                             help=f"split to use (default: {split})")
     parser.add_argument("--data-dir", default=None,
-                        help="data folder (default: $LRVQ_DATA or ../shared/data)")
+                        help=DATA_DIR_HELP)
     parser.add_argument("--val-fraction", type=float, default=0.1,
                         help="fraction of train scenes held out as val (default: 0.1)")
     parser.add_argument("--split-seed", type=int, default=0,
@@ -304,8 +306,7 @@ def _evaluate_inputs(args: argparse.Namespace) -> list:
 
     files, dataset = [], args.dataset
     if args.checkpoint:
-        from lrvq.checkpoints import read_model_checkpoint
-        from lrvq.weights import checkpoint_files, resolve_checkpoint
+        from lrvq.checkpoints import checkpoint_files, read_model_checkpoint, resolve_checkpoint
 
         path = resolve_checkpoint(args.checkpoint)
         files += checkpoint_files(path)
@@ -345,9 +346,8 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     :func:`lrvq.load` (temperature, time_weight, kmeans_restarts, speed_cap, guidance). ``resume``: a progress
     file (:mod:`lrvq.evaluation.resume`; the forecasting table only)."""
     import lrvq
-    from lrvq.checkpoints import read_model_checkpoint
+    from lrvq.checkpoints import read_model_checkpoint, resolve_checkpoint
     from lrvq.evaluation.model_report import load_split, reconstruction_report
-    from lrvq.weights import resolve_checkpoint
 
     path = resolve_checkpoint(checkpoint)
     _, meta = read_model_checkpoint(path)
@@ -377,22 +377,77 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
 # --------------------------------------------------------------------------- data
 
 
-@command("data", "inspect datasets")
+@command("data", "list, verify, export and inspect datasets")
 def _build_data(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="data_command", metavar="{info}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="data_command", metavar="{list,verify,export,info}", parser_class=_Parser)
     sub.required = True
+    listing = sub.add_parser("list", help="each dataset: where it is read from now, its size and its terms")
+    listing.add_argument("--data-dir", default=None, help=DATA_DIR_HELP)
+    listing.set_defaults(func=_run_data_list)
+    verify = sub.add_parser("verify", help="check the embedded datasets (and a --data-dir's SHA256SUMS) against "
+                                           "their SHA-256 sums")
+    verify.add_argument("--data-dir", default=None, help="also check this data folder's <dataset>/SHA256SUMS")
+    verify.set_defaults(func=_run_data_verify)
+    export = sub.add_parser("export", help="write an embedded dataset out as plain files (the layout --data-dir reads)")
+    export.add_argument("name", help="sdd, ethucy, ethucy:<scene> or examples")
+    export.add_argument("folder", help="target folder (e.g. ./data: then --data-dir ./data reads it back)")
+    export.set_defaults(func=_run_data_export)
     info = sub.add_parser("info", help="counts and statistics of a dataset's splits")
     info.add_argument("dataset", help="sdd, nba, nba-cle, nfl, ethucy:<scene> or csv:<path>")
     info.add_argument("--split", default="all", choices=("all", "train", "val", "fit", "test"),
                       help="split to describe (default: all = train, val, test)")
     info.add_argument("--data-dir", default=None,
-                      help="data folder (default: $LRVQ_DATA or ../shared/data)")
+                      help=DATA_DIR_HELP)
     info.add_argument("--val-fraction", type=float, default=0.1)
     info.add_argument("--split-seed", type=int, default=0)
     info.add_argument("--val-by", default="scene", choices=("scene", "video"))
     info.add_argument("--hold-out", default="", choices=("", *HOLD_OUT_LOCATIONS),
                       help="ETH/UCY: leave this training location out of train and val; test is then its recordings")
     info.set_defaults(func=_run_data_info)
+
+
+def _run_data_list(args: argparse.Namespace) -> int:
+    from lrvq.data.sources import describe_sources
+
+    rows = describe_sources(args.data_dir)
+    keys = ("dataset", "source", "size", "terms")
+    widths = {k: max(len(k), *(len(r[k]) for r in rows)) for k in keys[:-1]}
+    print("  ".join(k.ljust(widths.get(k, 0)) for k in keys).rstrip())
+    for r in rows:
+        print("  ".join(r[k].ljust(widths.get(k, 0)) for k in keys).rstrip())
+    return 0
+
+
+def _run_data_verify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lrvq import resources
+    from lrvq.data.paths import explicit_data_dir
+    from lrvq.data.sources import verify_embedded, verify_folder
+
+    problems = verify_embedded()
+    manifest = resources.embedded_manifest()
+    print(f"embedded: {len(manifest)} files of {', '.join(resources.embedded_datasets())} "
+          + ("match their SHA-256 sums" if not problems else f"checked, {len(problems)} problem(s)"))
+    explicit = explicit_data_dir(args.data_dir)
+    if explicit is not None:
+        checked, folder_problems = verify_folder(Path(explicit[0]))
+        print(f"{explicit[0]}: {checked} files listed in its SHA256SUMS "
+              + ("match" if not folder_problems else f"checked, {len(folder_problems)} problem(s)")
+              + ("" if checked else " (no <dataset>/SHA256SUMS found)"))
+        problems += folder_problems
+    for problem in problems:
+        print(f"lrvq: error: {problem}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _run_data_export(args: argparse.Namespace) -> int:
+    from lrvq.data.sources import export_dataset
+
+    written = export_dataset(args.name, args.folder)
+    print(f"{args.name}: {len(written)} file(s) written under {args.folder}"
+          + ("" if written else " (all were there already, with the same bytes)"))
+    return 0
 
 
 def _print_mapping(d: dict, indent: int = 0) -> None:
@@ -424,8 +479,9 @@ def _run_data_info(args: argparse.Namespace) -> int:
 
 
 def _add_config_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", "-c", default=None, help="YAML config (configs/*.yaml); defaults otherwise")
-    p.add_argument("--data-dir", default=None, help="data folder (default: $LRVQ_DATA or ../shared/data)")
+    p.add_argument("--config", "-c", default=None,
+                   help="YAML config file, or a bundled config by name (sdd-fast, ethucy-cpu, ...); defaults otherwise")
+    p.add_argument("--data-dir", default=None, help=DATA_DIR_HELP)
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("overrides", nargs="*", default=[], metavar="section.key=value",
                    help="config overrides, e.g. train.epochs=5 model.codebook=static")
@@ -511,7 +567,7 @@ def _run_train(args: argparse.Namespace) -> int:
         stage = VQVAEStage(cfg, info, init=args.init)
     else:
         from lrvq.training.prior_stage import PriorStage
-        from lrvq.weights import resolve_checkpoint
+        from lrvq.checkpoints import resolve_checkpoint
 
         if not args.vqvae:
             raise UsageError("train prior needs --vqvae CKPT (a stage-1 checkpoint)")
@@ -621,7 +677,8 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
 @command("predict", "forecast one's own tracks: CSV (frame, agent_id, x, y[, scene]) in, CSV out")
 def _build_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", required=True, help="stage-2 checkpoint, run folder or shipped name")
-    p.add_argument("--input", "-i", required=True, help="tracks CSV")
+    p.add_argument("--input", "-i", required=True, type=_tracks_input,
+                   help="tracks CSV, or example:NAME for a CSV bundled with lrvq (example:sdd_nexus_3)")
     p.add_argument("--output", "-o", required=True, help="forecasts CSV (one row per agent, sample, step)")
     p.add_argument("--k", type=_positive_int, default=20)
     p.add_argument("--samples", type=_positive_int, default=None, help="guesses N per agent (default: the model's)")
@@ -639,11 +696,23 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_run_predict)
 
 
+def _tracks_input(text: str) -> str:
+    """``example:NAME`` -> the bundled example's path (it is explicit: no file name falls back to it)."""
+    if text.startswith("example:"):
+        from lrvq.resources import example_file
+
+        try:
+            return str(example_file(text.removeprefix("example:")))
+        except FileNotFoundError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def _run_predict(args: argparse.Namespace) -> int:
     import lrvq
     from lrvq.evaluation.predict import forecast_csv
     from lrvq.files import check_output
-    from lrvq.weights import checkpoint_files, resolve_checkpoint
+    from lrvq.checkpoints import checkpoint_files, resolve_checkpoint
 
     inputs = checkpoint_files(resolve_checkpoint(args.checkpoint))
     check_output(args.output, inputs=[args.input, *inputs])
@@ -725,7 +794,7 @@ def _run_plot(args: argparse.Namespace) -> int:
     specs = [_log_spec(item) for item in args.log or []]
     inputs = [log for _, log in specs] + (dataset_files(args.dataset) if args.dataset else [])
     if args.checkpoint:
-        from lrvq.weights import checkpoint_files, resolve_checkpoint
+        from lrvq.checkpoints import checkpoint_files, resolve_checkpoint
 
         inputs += checkpoint_files(resolve_checkpoint(args.checkpoint))
     check_output(args.output, inputs=inputs)
@@ -787,7 +856,7 @@ def _run_plot(args: argparse.Namespace) -> int:
 @command("export", "copy a checkpoint's weights for shipping (float16 by default, no optimizer state)")
 def _build_export(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", help="a .safetensors file, a run folder or a shipped name")
-    p.add_argument("output", help="target .safetensors file (e.g. src/lrvq/weights/<name>.safetensors)")
+    p.add_argument("output", help="target .safetensors file (e.g. src/lrvq/weights/<name>.safetensors in a checkout)")
     p.add_argument("--float32", action="store_true", help="keep float32 weights (twice the size)")
     p.add_argument("--stage", choices=("vqvae", "prior"),
                    help="vqvae: write only the stage 1 (VQ-VAE) of a forecaster file, for `lrvq train prior --vqvae`")
@@ -795,7 +864,7 @@ def _build_export(p: argparse.ArgumentParser) -> None:
 
 
 def _run_export(args: argparse.Namespace) -> int:
-    from lrvq.weights import export_checkpoint
+    from lrvq.checkpoints import export_checkpoint
 
     out = export_checkpoint(args.checkpoint, args.output, half=not args.float32, stage=args.stage)
     print(f"{out}: {out.stat().st_size / 1e6:.2f} MB")

@@ -16,6 +16,24 @@ from typing import Any
 import yaml
 
 
+def config_path(name: str | Path) -> Path:
+    """The YAML file ``--config`` names: an existing file, else a bundled config by name
+    (``sdd-fast``; ``sdd-fast.yaml`` and ``configs/sdd-fast.yaml``, its path in a source checkout
+    before it moved into the package, name the same). Anything else is a ConfigError listing them."""
+    from lrvq.resources import config_file, config_names
+
+    path = Path(name)
+    if path.is_dir():
+        raise ConfigError(f"config {path} is a directory, expected a YAML file")
+    if path.is_file():
+        return path
+    bundled = config_file(str(name)) if path.parent in (Path("."), Path("configs")) else None
+    if bundled is None:
+        raise ConfigError(f"config file {path} not found, and it is not the name of a bundled config "
+                          f"({', '.join(config_names())})")
+    return bundled
+
+
 class ConfigError(ValueError):
     """A config value, file or override that cannot be used (the message names the key)."""
 
@@ -27,7 +45,7 @@ HOLD_OUT_LOCATIONS = ("eth", "hotel", "univ", "zara")
 @dataclass
 class DataConfig:
     dataset: str = "sdd"  # reader spec: sdd, nba, nba-cle, nfl, ethucy:<scene>, csv:<path>
-    data_dir: str | None = None  # None: $LRVQ_DATA or ../shared/data
+    data_dir: str | None = None  # None: $LRVQ_DATA, else the package (sdd, ethucy) or the folder search
     val_fraction: float = 0.1  # fraction of training scenes held out for model selection
     split_seed: int = 0
     val_by: str = "scene"  # carve val by whole scenes, or "video" (held-out SDD videos, ETH/UCY recordings, NBA/NFL games, as test)
@@ -190,11 +208,7 @@ class Config:
         """
         cfg = cls()
         if path is not None:
-            path = Path(path)
-            if path.is_dir():
-                raise ConfigError(f"config {path} is a directory, expected a YAML file")
-            if not path.is_file():
-                raise ConfigError(f"config file {path} not found")
+            path = config_path(path)
             try:
                 data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
             except yaml.YAMLError as e:

@@ -91,7 +91,7 @@ def test_the_script_stops_before_scoring(tmp_path):
 def test_models_are_scored_at_their_own_temperature_unless_told(compare, shipped):
     """Without --temperatures a shipped model samples as it ships (its validated temperature),
     so `compare_on_val.py sdd` scores the shipped sampler, not the paper's."""
-    from lrvq.weights import resolve_checkpoint, validated_sampling
+    from lrvq.checkpoints import resolve_checkpoint, validated_sampling
 
     for name, model in shipped.items():
         own = validated_sampling(resolve_checkpoint(name)).get("temperature", 1.0)
@@ -101,7 +101,7 @@ def test_models_are_scored_at_their_own_temperature_unless_told(compare, shipped
 
 def test_models_are_scored_at_their_own_time_weight_unless_told(compare, shipped):
     """Likewise the per-agent k-means time weight: a shipped model's validated one (else 0)."""
-    from lrvq.weights import resolve_checkpoint, validated_sampling
+    from lrvq.checkpoints import resolve_checkpoint, validated_sampling
 
     for name, model in shipped.items():
         own = validated_sampling(resolve_checkpoint(name)).get("kmeans_time_weight", 0.0)
@@ -111,7 +111,7 @@ def test_models_are_scored_at_their_own_time_weight_unless_told(compare, shipped
 
 def test_models_are_scored_at_their_own_kmeans_restarts_unless_told(compare, shipped):
     """Likewise the number of per-agent k-means runs: a shipped model's validated one (else 1)."""
-    from lrvq.weights import resolve_checkpoint, validated_sampling
+    from lrvq.checkpoints import resolve_checkpoint, validated_sampling
 
     for name, model in shipped.items():
         own = validated_sampling(resolve_checkpoint(name)).get("kmeans_restarts", 1)
@@ -120,7 +120,7 @@ def test_models_are_scored_at_their_own_kmeans_restarts_unless_told(compare, shi
 
 
 def test_models_are_scored_at_their_own_speed_cap_unless_told(compare, shipped):
-    from lrvq.weights import resolve_checkpoint, validated_sampling
+    from lrvq.checkpoints import resolve_checkpoint, validated_sampling
 
     for name, model in shipped.items():
         assert compare.speed_caps(model, None) == [validated_sampling(resolve_checkpoint(name)).get("speed_cap")]

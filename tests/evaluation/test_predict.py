@@ -114,14 +114,13 @@ def test_coherent_column_says_whether_a_sample_index_is_one_scene_future(tmp_pat
 
 
 def test_the_shipped_example_scene_gives_forecasts_for_each_of_its_agents(tmp_path):
-    """examples/sdd_nexus_3.csv (the README's predict example) with the shipped SDD model: every
+    """The bundled example sdd_nexus_3 (the README's predict example) with the shipped SDD model: every
     one of its four pedestrians gets K forecasts of 12 steps, starting near where it was last seen
     and moving on the way it walked (all four walk towards +x)."""
-    from pathlib import Path
-
     import lrvq
+    from lrvq.resources import example_file
 
-    example = Path(__file__).resolve().parents[2] / "examples" / "sdd_nexus_3.csv"
+    example = example_file("sdd_nexus_3")
     tracks = pd.read_csv(example, dtype={"agent_id": str})
     assert len(tracks) <= 300 and set(tracks.columns) == {"scene", "frame", "agent_id", "x", "y"}
     out = forecast_csv(lrvq.load("sdd").model, example, tmp_path / "f.csv", k=4, num_samples=8, steps=2, seed=0,

@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from lrvq.checkpoints import load_forecaster
-from lrvq.weights import resolve_checkpoint, shipped
+from lrvq.checkpoints import resolve_checkpoint
+from lrvq.resources import shipped_models as shipped
 
 torch.set_num_threads(1)
 
@@ -39,9 +40,10 @@ def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
     import shutil
 
     import lrvq
-    from lrvq.weights import WEIGHTS_DIR, validated_sample_steps
+    from lrvq.checkpoints import validated_sample_steps
+    from lrvq.resources import weights_dir
 
-    table = WEIGHTS_DIR / "sample_steps.json"
+    table = weights_dir() / "sample_steps.json"
     if not table.is_file():
         pytest.skip("no validation table shipped")
     for name, entry in json.loads(table.read_text())["models"].items():
@@ -59,16 +61,16 @@ def test_shipped_default_steps_come_from_the_validation_table(tmp_path):
 
 def _shipped_pair(tmp_path, monkeypatch, entry_a: dict):
     """Two copies of a shipped model, "a" with the validation-table entry ``entry_a`` and "b" with
-    steps only, as the shipped models (WEIGHTS_DIR pointed at tmp_path): the weights module."""
+    steps only, as the shipped models (the weights folder pointed at tmp_path)."""
     import json
     import shutil
 
-    import lrvq.weights as weights
+    from lrvq import checkpoints as weights, resources
 
     for stem in ("a", "b"):
         shutil.copy(resolve_checkpoint(shipped()[0]), tmp_path / f"{stem}.safetensors")
     (tmp_path / "sample_steps.json").write_text(json.dumps({"models": {"a": entry_a, "b": {"steps": 4}}}))
-    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    monkeypatch.setattr(resources, "weights_dir", lambda: tmp_path)
     return weights
 
 
@@ -161,12 +163,12 @@ def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_
     import shutil
 
     import lrvq
-    import lrvq.weights as weights
+    from lrvq import checkpoints as weights, resources
     from tests import synthetic
 
     shutil.copy(resolve_checkpoint("ethucy-eth"), tmp_path / "a.safetensors")  # 8 past, 12 future steps
     (tmp_path / "sample_steps.json").write_text(json.dumps({"models": {"a": {"steps": 2, "kmeans_time_weight": 0.5}}}))
-    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    monkeypatch.setattr(resources, "weights_dir", lambda: tmp_path)
     model = lrvq.load("a")
     runs = lrvq.evaluate_selections(model, synthetic.scenes(2), k=3, samples=6, selects=("kmeans", "kmeans-scene"),
                                     allow_other_dataset=True)
@@ -196,7 +198,7 @@ def test_a_shipped_reducer_is_the_default_only_where_its_validation_entry_says_s
     import shutil
 
     import lrvq
-    import lrvq.weights as weights
+    from lrvq import checkpoints as weights, resources
 
     source = resolve_checkpoint("nfl")
     for stem in ("a", "b"):
@@ -204,7 +206,7 @@ def test_a_shipped_reducer_is_the_default_only_where_its_validation_entry_says_s
     shutil.copy(source, tmp_path / "c.safetensors")  # shipped, with no entry at all
     entries = {"a": {"steps": 3}, "b": {"steps": 3, "select": "learned", "samples": 50}}
     (tmp_path / "sample_steps.json").write_text(json.dumps({"models": entries}))
-    monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
+    monkeypatch.setattr(resources, "weights_dir", lambda: tmp_path)
     a, b, c = lrvq.load("a"), lrvq.load("b"), lrvq.load("c")
     assert a.model.reducer is not None and (a.default_select, a.default_samples) == ("kmeans", 200)
     assert (b.default_select, b.default_samples) == ("learned", 50)

@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 from lrvq.cli import main
-from lrvq.weights import WEIGHTS_DIR
+from lrvq.resources import weights_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 RECORD = ROOT / "docs" / "results" / "sdd_shipped_subset.json"
@@ -43,8 +43,8 @@ def tolerance(metric: str) -> float:
 
 
 @pytest.fixture
-def shipped_sdd(real_data):
-    if not (WEIGHTS_DIR / "sdd.safetensors").exists():
+def shipped_sdd():
+    if not (weights_dir() / "sdd.safetensors").exists():
         pytest.skip("no shipped SDD weights")
 
 

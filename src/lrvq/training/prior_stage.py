@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from lrvq.checkpoints import check_dataset, load_vqvae
+from lrvq.checkpoints import check_dataset, load_vqvae, resolve_checkpoint
 from lrvq.config import Config
 from lrvq.data import dataset_files
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
@@ -22,7 +22,6 @@ from lrvq.evaluation.prior import prior_metrics
 from lrvq.files import portable_path
 from lrvq.models.lrvq import LRVQ
 from lrvq.training.loop import LoopSettings, seed_everything
-from lrvq.weights import resolve_checkpoint
 
 
 class PriorStage:

@@ -144,7 +144,7 @@ class ReducerStage:
         seed_everything(cfg.train.seed)
         fc = load(forecaster)  # a shipped model samples with its validated settings
         self.forecaster_path = str(forecaster)
-        from lrvq.weights import resolve_checkpoint
+        from lrvq.checkpoints import resolve_checkpoint
 
         resolved = resolve_checkpoint(str(forecaster))
         self.forecaster_sha256 = file_sha256(resolved)

@@ -21,7 +21,7 @@ from lrvq.files import portable_path
 from lrvq.models.codebooks import lambda_xi as lambda_ramp
 from lrvq.models.vqvae import VQVAE
 from lrvq.training.loop import LoopSettings, seed_everything
-from lrvq.weights import resolve_checkpoint
+from lrvq.checkpoints import resolve_checkpoint
 
 
 class VQVAEStage:
