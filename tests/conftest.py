@@ -1,10 +1,11 @@
-"""Fixtures for all tests: a private cache folder per test; real-data tests skip without data."""
+"""Fixtures for all tests: a private cache folder per test; tests of NFL or nba-cle data skip where
+that dataset is not found (SDD and ETH/UCY are embedded in the package and always there)."""
 
 from __future__ import annotations
 
 import pytest
 
-from lrvq.data import DataError, resolve_data_dir
+from lrvq.data import DataError, data_source
 
 
 @pytest.fixture(autouse=True)
@@ -12,14 +13,23 @@ def _private_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("LRVQ_CACHE", str(tmp_path / "cache"))
 
 
-@pytest.fixture
-def real_data():
-    """The shared data folder, or skip."""
+def external_data(kind: str):
+    """The data folder holding ``kind`` (nfl or nba-cle, which lrvq may not ship), or skip the test
+    with a reason that names the dataset."""
     try:
-        return resolve_data_dir(None)
+        return data_source(kind).root
     except DataError:
-        pytest.skip("shared data folder not found")
+        pytest.skip(f"{kind} data not found (it is not bundled with lrvq; docs/DATASETS.md says how to get it)")
 
+
+@pytest.fixture
+def nfl_data():
+    return external_data("nfl")
+
+
+@pytest.fixture
+def nba_cle_data():
+    return external_data("nba-cle")
 
 
 @pytest.fixture(scope="session")

@@ -109,7 +109,7 @@ def test_coherence_follows_the_select_mode(sdd):
     assert sdd.predict(past, select="kmeans-scene", **SMALL).coherent is True
 
 
-def test_evaluate_selections_one_draw_equals_each_alone(sdd, real_data):
+def test_evaluate_selections_one_draw_equals_each_alone(sdd):
     import lrvq
 
     scenes = lrvq.load_dataset("sdd", "test").subset(range(4))
@@ -218,8 +218,8 @@ def test_results_table_and_json_round_trip(tmp_path):
         lrvq.Results.from_dict({**record, "oops": 1})
 
 
-def test_load_dataset_is_public(real_data):
-    s = lrvq.load_dataset("sdd", "test", data_dir=str(real_data)).subset(range(3))
+def test_load_dataset_is_public():
+    s = lrvq.load_dataset("sdd", "test").subset(range(3))
     assert len(s) == 3 and s.info.unit == "px"
 
 

@@ -115,17 +115,11 @@ def test_console_script_bad_args():
 
 def test_sdd_cv_matches_plain_numpy(tmp_path):
     """Done-when check: the CLI's CV numbers on SDD test equal a plain pandas/numpy computation."""
-    if not hasattr(lrvq.data, "load_dataset"):
-        pytest.skip("data layer (lrvq.data.load_dataset) not available")
-    try:
-        data_dir = lrvq.data.resolve_data_dir()
-    except DataError:
-        pytest.skip("no data folder")
-    csv = data_dir / "sdd" / "test_trajnet.csv"
-    if not csv.is_file():
-        pytest.skip(f"{csv} missing")
+    import io
 
-    df = pd.read_csv(csv).sort_values(["metaId", "frame"])
+    from lrvq.resources import read_embedded
+
+    df = pd.read_csv(io.BytesIO(read_embedded("sdd/test_trajnet.csv"))).sort_values(["metaId", "frame"])
     xy = df[["x", "y"]].to_numpy(np.float64).reshape(-1, 20, 2)
     assert xy.shape == (2829, 20, 2)
     vel = xy[:, 7] - xy[:, 6]
@@ -134,8 +128,7 @@ def test_sdd_cv_matches_plain_numpy(tmp_path):
     ade, fde = dist.mean(1).mean(), dist[:, -1].mean()
 
     out = tmp_path / "sdd_cv.json"
-    rc = cli.main(["evaluate", "--dataset", "sdd", "--method", "cv", "--data-dir", str(data_dir),
-                   "--output", str(out), "--no-progress"])
+    rc = cli.main(["evaluate", "--dataset", "sdd", "--method", "cv", "--output", str(out), "--no-progress"])
     assert rc == 0
     r = json.loads(out.read_text())
     assert r["num_agents"] == 2829 and r["k"] == 1 and r["unit"] == "px"

@@ -21,9 +21,9 @@ def test_readme_example_is_five_lines():
     assert len(readme_python_example().strip().splitlines()) == 5
 
 
-def test_readme_python_example_runs(real_data, monkeypatch, capsys):
+def test_readme_python_example_runs(monkeypatch, capsys):
     torch.set_num_threads(1)
-    monkeypatch.setenv("LRVQ_DATA", str(real_data))
+    monkeypatch.delenv("LRVQ_DATA", raising=False)  # as a new user: the embedded SDD
     namespace: dict = {}
     exec(compile(readme_python_example(), "README.md", "exec"), namespace)
     forecast, scenes = namespace["forecast"], namespace["scenes"]

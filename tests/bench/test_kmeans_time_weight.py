@@ -22,7 +22,7 @@ def probe():
 
 
 @pytest.fixture
-def counted(probe, monkeypatch, real_data):
+def counted(probe, monkeypatch, nba_cle_data):
     """nba-cle and two held-out-game windows, with every draw of guesses and every reduction
     (its time weight and restarts) recorded."""
     model = lrvq.load("nba-cle")

@@ -101,3 +101,22 @@ def test_user_csv_is_keyed_on_content(tmp_path):
 
     origin = load_tracks_csv(path).meta.origin
     assert np.allclose(origin[:, 1], 2.0)  # the new y, not the cached 1.0
+
+
+def test_a_cache_folder_that_cannot_be_written_costs_one_warning_and_nothing_else(tmp_path, monkeypatch):
+    """A read-only or full cache (here: its path runs through a file, which fails for root too):
+    the data still loads, with one warning per process and folder however many entries miss."""
+    import warnings
+
+    from lrvq.data import cache
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    monkeypatch.setenv("LRVQ_CACHE", str(blocker / "cache"))
+    monkeypatch.setattr(cache, "_WARNED", set())
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        a = load_dataset("ethucy:hotel", "test")
+        b = load_dataset("ethucy:hotel", "val")
+    assert len(a) > 0 and len(b) > 0
+    assert len(caught) == 1 and "cannot be written" in str(caught[0].message) and "LRVQ_CACHE" in str(caught[0].message)

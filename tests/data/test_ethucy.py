@@ -149,17 +149,13 @@ README = {  # folder: (train, val, test >= 2, test >= 1) pedestrian-windows
 
 
 @pytest.mark.parametrize("scene", sorted(README))
-def test_real_counts(real_data, scene):
-    if not (real_data / "ethucy" / scene).is_dir():
-        pytest.skip("ETH/UCY absent")
+def test_real_counts(scene):
     got = tuple(load_dataset(f"ethucy:{scene}", s).num_agents for s in ("train", "val", "test"))
     got += (load_dataset(f"ethucy:{scene}", "test", min_agents=1).num_agents,)
     assert got == README[scene]
 
 
-def test_real_eth_constant_velocity(real_data):
-    if not (real_data / "ethucy" / "eth").is_dir():
-        pytest.skip("ETH/UCY absent")
+def test_real_eth_constant_velocity():
     import torch
 
     b = load_dataset("ethucy:eth", "test").scenes
@@ -169,9 +165,7 @@ def test_real_eth_constant_velocity(real_data):
     assert round(err.mean().item(), 3) == 0.995 and round(err[:, -1].mean().item(), 3) == 2.234
 
 
-def test_real_locations_each_held_out_once(real_data):
-    if not (real_data / "ethucy" / "eth").is_dir():
-        pytest.skip("ETH/UCY absent")
+def test_real_locations_each_held_out_once():
     locations = ("hotel", "univ", "zara")  # eth's training locations
     train = {loc: load_dataset("ethucy:eth", "train", hold_out=loc).num_agents for loc in locations}
     val = {loc: load_dataset("ethucy:eth", "val", hold_out=loc).num_agents for loc in locations}

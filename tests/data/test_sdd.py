@@ -48,12 +48,21 @@ def test_info():
     assert info.horizons == (4.8,) and info.scale == 50.0
 
 
-def test_real_counts_and_constant_velocity(real_data):
-    if not (real_data / "sdd" / "test_trajnet.csv").is_file():
-        pytest.skip("SDD CSVs absent")
+def test_real_counts_and_constant_velocity():
     train, test = load_dataset("sdd", "train"), load_dataset("sdd", "test")
     assert (train.num_agents, len(train)) == (8494, 5401)
     assert (test.num_agents, len(test)) == (2829, 1999)
     assert train.scenes.agent_mask.sum(1).max() == 21 and test.scenes.agent_mask.sum(1).max() == 14
     ade, fde = constant_velocity(test)
     assert round(ade, 2) == 19.74 and round(fde, 2) == 40.05
+
+
+@pytest.mark.parametrize("body, message", [
+    ('1,2,"3\n', r"test_trajnet.csv: cannot read as a TrajNet CSV"),
+    ("1,2,3,4,s,0\n1,2,abc,4,s,0\n", r"test_trajnet.csv: line 3: column 'x' holds 'abc', not a number"),
+])
+def test_a_malformed_csv_in_a_data_folder_names_the_file_and_line(tmp_path, body, message):
+    (tmp_path / "sdd").mkdir()
+    (tmp_path / "sdd" / "test_trajnet.csv").write_text("frame,trackId,x,y,sceneId,metaId\n" + body)
+    with pytest.raises(DataError, match=message):
+        load_dataset("sdd", "test", data_dir=tmp_path)

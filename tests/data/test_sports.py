@@ -52,12 +52,10 @@ def test_nba_game_id_of_the_wrong_length(tmp_path):
         load_dataset("nba-cle", "train", data_dir=tmp_path)
 
 
-def test_real_nba_cle_scene_carve_leaks_and_game_carve_does_not(real_data):
+def test_real_nba_cle_scene_carve_leaks_and_game_carve_does_not(nba_cle_data):
     """nba-cle's windows (30 frames, one every 10) overlap their neighbours: a validation carved
     by window puts frames of nearly every val window, its future included, into fit windows."""
-    path = real_data / "nba" / "nba5hz_cle_train.npz"
-    if not path.is_file():
-        pytest.skip("nba-cle absent")
+    path = nba_cle_data / "nba" / "nba5hz_cle_train.npz"
     from lrvq.data.splits import carve_val, carve_val_by_group
 
     z = np.load(path)
@@ -91,7 +89,7 @@ def test_nba_missing_benchmark_says_not_built(tmp_path):
     with pytest.raises(DataError) as e:
         load_dataset("nba", "train", data_dir=tmp_path)
     msg = str(e.value)
-    assert str(tmp_path / "nba" / "nba_train.npz") in msg and "not built" in msg and "README" in msg
+    assert str(tmp_path / "nba" / "nba_train.npz") in msg and "not built" in msg and "docs/DATASETS.md" in msg
 
 
 def test_nba_bad_shape(tmp_path):
@@ -120,9 +118,7 @@ def test_infos():
         0.2, 10, 20, (1.0, 2.0, 3.0, 4.0), 5.0)
 
 
-def test_real_nfl(real_data):
-    if not (real_data / "nfl" / "nfl_test.npz").is_file():
-        pytest.skip("NFL absent")
+def test_real_nfl(nfl_data):
     assert (len(load_dataset("nfl", "train")), len(load_dataset("nfl", "test"))) == (1016, 255)
     assert len(load_dataset("nfl", "test", nfl_2017_only=True)) == 30
     b = load_dataset("nfl", "test").scenes  # README: CV 3.2 s ADE/FDE 3.319 / 7.461 m
@@ -134,7 +130,5 @@ def test_real_nfl(real_data):
     assert abs(err.mean().item() - 3.319) < 1e-3 and abs(err[..., -1].mean().item() - 7.461) < 1e-3
 
 
-def test_real_nba_cle(real_data):
-    if not (real_data / "nba" / "nba5hz_cle_test.npz").is_file():
-        pytest.skip("NBA CLE absent")
+def test_real_nba_cle(nba_cle_data):
     assert (len(load_dataset("nba-cle", "train")), len(load_dataset("nba-cle", "test"))) == (1547, 884)

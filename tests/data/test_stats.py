@@ -37,9 +37,7 @@ def test_empty_set():
     assert math.isnan(d["scene_step"]["p50"])
 
 
-def test_real_sdd(real_data):
-    if not (real_data / "sdd" / "test_trajnet.csv").is_file():
-        pytest.skip("SDD absent")
+def test_real_sdd():
     d = describe(load_dataset("sdd", "test"))
     assert (d["scenes"], d["agents"], d["agents_per_scene"]["max"]) == (1999, 2829, 14)
     assert 20 < d["speed"]["mean"] < 35  # px/s of pedestrians seen from a drone

@@ -6,7 +6,8 @@
 
 from .augment import bucketed_order, rotate_scenes, scale_scenes
 from .batch import DatasetInfo, SceneBatch, SceneSet, limit_scenes, pack_scenes
-from .paths import DataError, resolve_data_dir
+from .paths import DataError, cache_dir, data_home
+from .sources import data_source
 from .readers import (
     KNOWN_SPECS,
     TrackMeta,
@@ -36,7 +37,9 @@ __all__ = [
     "load_tracks_csv_with_meta",
     "limit_scenes",
     "pack_scenes",
-    "resolve_data_dir",
+    "cache_dir",
+    "data_home",
+    "data_source",
     "rotate_scenes",
     "scale_scenes",
 ]

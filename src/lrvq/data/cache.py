@@ -6,7 +6,9 @@ fingerprint lists every source file's path, size and modification time (ns), plu
 hash for user CSV files; if any of them changes the entry is rebuilt and overwritten. The
 shipped datasets are keyed on size+mtime only, which keeps a cache hit free of reading the
 sources (hashing all of SDD, NFL and NBA would cost seconds per run); a user CSV is small and
-can be edited without changing either, so it is hashed. A damaged entry is a miss. Writes go to a temporary file in the same folder, then
+can be edited without changing either, so it is hashed. A damaged entry is a miss. The folder is ``$LRVQ_CACHE`` or the user cache folder
+(:func:`lrvq.data.paths.cache_dir`); one that cannot be read or written (read-only, full) only
+costs one warning per process: lrvq then works without it. Writes go to a temporary file in the same folder, then
 ``os.replace``, so a crash or a failed parse never leaves a partial or wrong entry.
 """
 
@@ -84,16 +86,21 @@ def cached_arrays(
     """
     path = entry_path(name, split, options, version)
     fp = fingerprint(sources, content=content_hash)
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                if FINGERPRINT_KEY in z.files and np.array_equal(z[FINGERPRINT_KEY], fp):
-                    return {k: z[k] for k in z.files if k != FINGERPRINT_KEY}
-        except Exception:  # BadZipFile, OSError, ValueError, EOFError, ...: rebuild the entry
-            pass
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if FINGERPRINT_KEY in z.files and np.array_equal(z[FINGERPRINT_KEY], fp):
+                return {k: z[k] for k in z.files if k != FINGERPRINT_KEY}
+    except Exception:  # missing, unreadable, BadZipFile, ValueError, EOFError, ...: (re)build the entry
+        pass
     arrays = build()
     try:
         atomic_write(path, lambda tmp: _savez(tmp, {**arrays, FINGERPRINT_KEY: fp}))
     except (OSError, ValueError) as e:  # ValueError: lrvq.files.OutputError
-        warnings.warn(f"could not write cache entry {path}: {e}", stacklevel=2)
+        if path.parent not in _WARNED:  # one line per cache folder and process, however many entries
+            _WARNED.add(path.parent)
+            warnings.warn(f"the cache folder {path.parent} cannot be written ({e}); working without a cache "
+                          f"(set LRVQ_CACHE to a writable folder to keep processed data between runs)", stacklevel=2)
     return arrays
+
+
+_WARNED: set[Path] = set()

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .paths import DataError
+from .sources import Source
 
 VERSION = 2  # 2: each scene's recording (``video``: index of its file) for carving validation by video
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
@@ -90,27 +91,28 @@ def read_ethucy_file(path: Path) -> pd.DataFrame:
         raise DataError(f"{path}: cannot read as 'frame ped x y' text: {e}") from None
 
 
-def ethucy_files(data_dir: Path, scene: str, folder: str) -> list[Path]:
-    """The sorted text files of one leave-one-out folder and split."""
+def ethucy_files(where: Source, scene: str, folder: str) -> list[Path]:
+    """The files of one leave-one-out folder and split, sorted by name (``where``: the package or a
+    data folder, see :mod:`lrvq.data.sources`)."""
     if scene not in SCENES:
         raise DataError(f"unknown ETH/UCY scene {scene!r}; known: {', '.join(SCENES)}")
-    root = data_dir / "ethucy" / scene / folder
-    files = sorted(root.glob("*.txt"))
+    files = where.listdir(f"ethucy/{scene}/{folder}")
     if not files:
-        raise DataError(f"no ETH/UCY files found in {root}")
+        raise DataError(f"no ETH/UCY files found in {where.root / 'ethucy' / scene / folder}")
     return files
 
 
 def recording(path: Path) -> str:
-    """The recording a file holds: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
-    stem = Path(path).stem
+    """The recording a file holds: ``crowds_zara01_train.txt`` (or its embedded
+    ``crowds_zara01_train.txt.xz``) -> ``crowds_zara01``."""
+    stem = Path(path).name.removesuffix(".xz").removesuffix(".txt")
     for part in ("_train", "_val"):
         if stem.endswith(part):
             return stem[: -len(part)]
     return stem
 
 
-def ethucy_recordings(data_dir: Path, scene: str, folder: str, hold_out: str = "") -> list[tuple[Path, ...]]:
+def ethucy_recordings(where: Source, scene: str, folder: str, hold_out: str = "") -> list[tuple[Path, ...]]:
     """The recordings to window for one folder and split, each as the files that hold it.
 
     Without ``hold_out``: every file of ``<scene>/<folder>/`` on its own. With a location
@@ -119,18 +121,18 @@ def ethucy_recordings(data_dir: Path, scene: str, folder: str, hold_out: str = "
     a held-out scene for cross-validation that never reads the folder's own test/.
     """
     if not hold_out:
-        return [(f,) for f in ethucy_files(data_dir, scene, folder)]
+        return [(f,) for f in ethucy_files(where, scene, folder)]
     if hold_out not in LOCATIONS:
         raise DataError(f"unknown ETH/UCY location hold_out={hold_out!r}; known: {', '.join(LOCATIONS)}")
-    train = ethucy_files(data_dir, scene, "train")
+    train = ethucy_files(where, scene, "train")
     trained_on = sorted({loc for f in train for loc, recs in LOCATIONS.items() if recording(f) in recs})
     if hold_out not in trained_on:
         raise DataError(f"hold_out={hold_out!r}: ethucy:{scene} does not train on that location "
                         f"(its training locations: {', '.join(trained_on)})")
     held = set(LOCATIONS[hold_out])
     if folder != "test":
-        return [(f,) for f in ethucy_files(data_dir, scene, folder) if recording(f) not in held]
-    val = {recording(f): f for f in sorted((data_dir / "ethucy" / scene / "val").glob("*.txt"))}
+        return [(f,) for f in ethucy_files(where, scene, folder) if recording(f) not in held]
+    val = {recording(f): f for f in where.listdir(f"ethucy/{scene}/val")}
     return [(f, val[recording(f)]) if recording(f) in val else (f,) for f in train if recording(f) in held]
 
 

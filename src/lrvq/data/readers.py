@@ -20,7 +20,8 @@ import numpy as np
 from . import ethucy, sdd, sports, tracks_csv
 from .batch import DatasetInfo, SceneSet, pack_scenes
 from .cache import cached_arrays
-from .paths import DataError, resolve_data_dir
+from .paths import DataError
+from .sources import Source, data_source
 from .splits import carve_val, carve_val_by_group, check_split, check_val_by
 
 KNOWN_SPECS = (
@@ -98,11 +99,11 @@ def dataset_files(spec: str) -> list[Path]:
     return [Path(arg).expanduser()] if kind.strip().lower() == "csv" and arg else []
 
 
-def _sports_file(kind: str, root: Path, source: str) -> Path:
-    """The npz file of one published split of nfl, nba or nba-cle."""
+def _sports_file(kind: str, source: str) -> str:
+    """The data-folder path of the npz file of one published split of nfl, nba or nba-cle."""
     if kind == "nfl":
-        return root / "nfl" / f"nfl_{source}.npz"
-    return root / "nba" / f"{'nba' if kind == 'nba' else 'nba5hz_cle'}_{source}.npz"
+        return f"nfl/nfl_{source}.npz"
+    return f"nba/{'nba' if kind == 'nba' else 'nba5hz_cle'}_{source}.npz"
 
 
 def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) -> dict[str, np.ndarray]:
@@ -115,27 +116,35 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
             f"csv-{path.stem}", "all", {**window, "path": str(path)}, tracks_csv.VERSION, [path],
             lambda: tracks_csv.window_tracks_csv(path, **window), content_hash=True,
         )
-    root = resolve_data_dir(data_dir)
+    try:
+        where = data_source(kind, data_dir)
+    except DataError:
+        if kind == "nba":  # read_nba raises the message that says the LED set is not built yet
+            sports.read_nba(Path(_sports_file(kind, source)), led=True)
+        raise
     if kind == "sdd":
-        path = sdd.sdd_file(root, source)
-        if not path.is_file():
-            raise DataError(f"data file {path} not found (SDD TrajNet CSV, see the sdd README)")
-        return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(path))
+        path = where.file(sdd.sdd_file(source), "SDD TrajNet CSV")
+        return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(_checked(where, [path])[0]))
     if kind == "ethucy":
-        recordings = ethucy.ethucy_recordings(root, arg, source, str(opts["hold_out"]))
-        build = lambda: ethucy.window_ethucy(recordings, min_agents=int(opts["min_agents"]),  # noqa: E731
-                                             frame_stride=opts["frame_stride"])
+        recordings = ethucy.ethucy_recordings(where, arg, source, str(opts["hold_out"]))
         files = [f for parts in recordings for f in parts]
+        build = lambda: ethucy.window_ethucy(_checked(where, recordings), min_agents=int(opts["min_agents"]),  # noqa: E731
+                                             frame_stride=opts["frame_stride"])
         return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
-    path = _sports_file(kind, root, source)
+    if kind == "nba" and not (where.root / _sports_file(kind, source)).is_file():
+        sports.read_nba(where.root / _sports_file(kind, source), led=True)
+    path = where.file(_sports_file(kind, source), f"{kind} data")
     if kind == "nfl":
-        if not path.is_file():
-            raise DataError(f"data file {path} not found (see the nfl README)")
         build = lambda: sports.read_nfl(path, nfl_2017_only=bool(opts["nfl_2017_only"]))  # noqa: E731
         return cached_arrays("nfl", source, opts, sports.VERSION, [path], build)
-    if not path.is_file():  # read_nba raises the message that says the LED set is not built
-        sports.read_nba(path, led=kind == "nba")
     return cached_arrays(kind, source, {}, sports.VERSION, [path], lambda: sports.read_nba(path))
+
+
+def _checked(where: Source, files: list) -> list:
+    """``files`` (paths, or tuples of paths) after the source's check: embedded files are compared
+    with the manifest just before they are parsed, so a damaged install never gives numbers."""
+    where.check([f for entry in files for f in (entry if isinstance(entry, tuple) else (entry,))])
+    return files
 
 
 def _pack(arrays: dict[str, np.ndarray], info: DatasetInfo):
@@ -186,7 +195,7 @@ def load_dataset(
                         f"(sdd, ethucy, nba-cle, nfl), not {spec!r}; use val_by='scene'")
     arrays = _arrays(kind, arg, source, data_dir, opts)
     if carve and val_by == "video" and "video" not in arrays:
-        raise DataError(f"{_sports_file(kind, resolve_data_dir(data_dir), source)}: no 'game_id' array, so "
+        raise DataError(f"{data_source(kind, data_dir).file(_sports_file(kind, source))}: no 'game_id' array, so "
                         f"validation cannot be carved by game; use val_by='scene'")
     scenes = SceneSet(_pack(arrays, info), split)
     if carve:

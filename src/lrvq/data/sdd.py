@@ -17,8 +17,9 @@ VERSION = 2  # 2: each scene's video index (``video``) for carving validation by
 COLUMNS = ["frame", "trackId", "x", "y", "sceneId", "metaId"]
 
 
-def sdd_file(data_dir: Path, split: str) -> Path:
-    return data_dir / "sdd" / f"{split}_trajnet.csv"
+def sdd_file(split: str) -> str:
+    """The data-folder path of one split's CSV."""
+    return f"sdd/{split}_trajnet.csv"
 
 
 def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, np.ndarray]:
@@ -26,10 +27,19 @@ def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, n
     video (``video``: index into the sorted video names), scenes sorted by (video name, start
     frame) and agents by ``metaId``."""
     length = past_len + future_len
-    df = pd.read_csv(path, dtype={"sceneId": object})
+    try:
+        df = pd.read_csv(path, dtype={"sceneId": object})
+    except (ValueError, pd.errors.ParserError, UnicodeDecodeError, EOFError) as e:  # EOFError: a truncated .xz
+        raise DataError(f"{path}: cannot read as a TrajNet CSV: {e}") from None
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DataError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
+    for column in ("frame", "trackId", "x", "y", "metaId"):
+        values = pd.to_numeric(df[column], errors="coerce")
+        bad = np.flatnonzero(values.isna().to_numpy() & df[column].notna().to_numpy())
+        if len(bad):
+            raise DataError(f"{path}: line {bad[0] + 2}: column {column!r} holds {df[column].iloc[bad[0]]!r}, not a number")
+        df[column] = values
     df = df.sort_values(["metaId", "frame"], kind="stable")
     meta, first, sizes = np.unique(df["metaId"].to_numpy(), return_index=True, return_counts=True)
     if np.any(sizes != length):

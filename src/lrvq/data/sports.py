@@ -19,7 +19,7 @@ YARD_M = 0.9144
 NBA_FT_PER_LED_M = 94 / 28  # LED's metres: court length 94 ft mapped to 28 m
 NBA_LED_HINT = (
     "the LED-comparable NBA benchmark is not built (the raw SportVU logs are not available); "
-    "see shared/data/nba/README.md, 'Building the LED-comparable set', or use 'nba-cle'"
+    "see docs/DATASETS.md, or use 'nba-cle'"
 )
 
 
