@@ -1,9 +1,9 @@
 """Time the README's two commands as a new user runs them: whole processes, from a fresh clone.
 
-Each run clones this repository's committed HEAD into a new temporary folder (no venv, no
-cache, no results: what a user starts from), puts the data folder beside it as ``../shared``
-(a link to this checkout's ``../shared``, or ``--shared DIR``), and runs the command with
-``bash -c`` in the clone, timing the whole process. The commands are the README's first two
+Each run clones this repository's committed HEAD into a new, empty temporary folder (no venv, no
+cache, no results, no data folder anywhere above it: what a user starts from; lrvq's cache goes
+to a new empty folder too), and runs the command with ``bash -c`` in the clone, timing the whole
+process. ``--shared DIR`` links a data folder beside the clone as ``../shared`` instead. The commands are the README's first two
 ```bash blocks (the main job, then the tests), each run ``--repeats`` times (default 3).
 Writes ``docs/results/readme_times.json`` (median, min and max wall seconds per command, the
 CPU model from /proc/cpuinfo, cores, load average before each run, commit, date), which
@@ -62,14 +62,17 @@ def summarise(seconds: list[float]) -> dict:
 
 
 def run_once(command: str, source: Path, shared: Path | None, timeout: float | None = None) -> tuple[float, int, str]:
-    """Clone ``source`` (committed HEAD only) into a fresh folder, link ``shared`` beside it as
-    ../shared, run ``command`` there: (wall seconds of the command, exit code, output tail)."""
+    """Clone ``source`` (committed HEAD only) into a fresh folder (with ``shared`` linked beside it
+    as ../shared when given), run ``command`` there with an empty user cache: (wall seconds of the
+    command, exit code, output tail)."""
     with tempfile.TemporaryDirectory(prefix="lrvq-time-") as tmp:
         clone = Path(tmp) / "lrvq"
         subprocess.run(["git", "clone", "--quiet", "--no-hardlinks", str(source), str(clone)], check=True)
         if shared is not None:
             (Path(tmp) / "shared").symlink_to(shared.resolve())
         env = {k: v for k, v in os.environ.items() if k not in ("LRVQ_DATA", "LRVQ_CACHE", "VIRTUAL_ENV", "PYTHONPATH")}
+        env["XDG_CACHE_HOME"] = str(Path(tmp) / "cache")  # a new user's empty cache (pip's own included)
+        env["XDG_DATA_HOME"] = str(Path(tmp) / "data-home")
         start = time.perf_counter()
         proc = subprocess.run(["bash", "-c", command], cwd=clone, env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, timeout=timeout)
@@ -104,7 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", choices=NAMES, action="append", help="time this README command only (repeatable)")
     p.add_argument("--command", action="append", metavar="NAME=CMD", help="time CMD instead of the README's (for tests)")
     p.add_argument("--source", type=Path, default=ROOT, help="the repository to clone (its committed HEAD)")
-    p.add_argument("--shared", type=Path, default=ROOT.parent / "shared", help="linked as ../shared beside each clone")
+    p.add_argument("--shared", type=Path, default=None,
+                   help="a data folder to link as ../shared beside each clone (default: none, as on a new machine)")
     p.add_argument("--output", type=Path, default=ROOT / "docs" / "results" / "readme_times.json")
     args = p.parse_args(argv)
     if args.repeats < 1:
@@ -115,7 +119,7 @@ def main(argv=None) -> int:
         commands = readme_commands((args.source / "README.md").read_text())
         if args.only:
             commands = {k: v for k, v in commands.items() if k in args.only}
-    shared = args.shared if args.shared.exists() else None
+    shared = args.shared
     head = subprocess.run(["git", "-C", str(args.source), "rev-parse", "--short", "HEAD"], capture_output=True,
                           text=True).stdout.strip()
     try:
@@ -129,8 +133,10 @@ def main(argv=None) -> int:
     kept = {k: v for k, v in before.get("commands", {}).items() if k not in timed} if not before.get("placeholder") else {}
     result = {"placeholder": False, "measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), **machine(),
               "commit": head, "repeats": args.repeats,
-              "how": "each run: a fresh `git clone` of the commit, ../shared linked beside it, the command run "
-                     "with bash -c as one process (install included), wall seconds",
+              "how": "each run: a fresh `git clone` of the commit in an empty temporary folder "
+                     + (f"with {shared} linked beside it as ../shared" if shared else "with no data folder anywhere")
+                     + " and an empty cache, the command run with bash -c as one process (install included), "
+                       "wall seconds",
               "commands": {**kept, **timed}}
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")

@@ -769,6 +769,7 @@ def benchmarks_page() -> list[str]:
             lines.append(f"| {name} ({r['scenes']:,} scenes, {r['agents']:,} agents) | {r['epoch_seconds_median']:.2f} | "
                          f"{r['scenes_per_s']:,.0f} | {r['agents_per_s']:,.0f} | {vs} |")
         lines.append("")
+    lines += torch_versions_section() + embedded_read_section()
     budgets = []
     for _, key, _, _ in README_ROWS:
         t = load(f"{key}_training")
@@ -786,6 +787,48 @@ def benchmarks_page() -> list[str]:
                   "| model | stage-1 epochs | stage-1 min | stage-2 epochs | stage-2 min | CPU-min (stage 1 + 2) |",
                   "|---|---|---|---|---|---|", *budgets, ""]
     return lines
+
+
+def torch_versions_section() -> list[str]:
+    """The test suite and SDD --limit 200 on each torch version tested (bench/torch_versions.py)."""
+    path = Path("bench/results/torch_versions.json")
+    if not path.exists():
+        return []
+    d = json.loads(path.read_text())
+    lines = ["## torch versions (`bench/torch_versions.py` -> `bench/results/torch_versions.json`)", "",
+             f"pyproject.toml asks for `torch>=2.13`: the lowest and the newest release that installs here were "
+             f"tested, at commit {d['commit']} ({d['measured']}). Per-agent minADE / minFDE (px, 4.8 s) of "
+             f"`{d['command']}`, one run per seed, with the model's shipped defaults:", "",
+             "| torch | test suite | " + " | ".join(f"seed {e['seed']}" for e in d["versions"][0]["evaluations"])
+             + " | seed spread (std, ADE / FDE) |",
+             "|---|---|" + "---|" * len(d["versions"][0]["evaluations"]) + "---|"]
+    for v in d["versions"]:
+        tests = v.get("tests", {}).get("summary", "-")
+        cells = " | ".join(f"{e['ade']:.4f} / {e['fde']:.4f}" for e in v["evaluations"])
+        lines.append(f"| {v['torch']} | {tests} | {cells} | {v['ade_seed_spread']['std']:.3f} / "
+                     f"{v['fde_seed_spread']['std']:.3f} |")
+    same = all(d["identical_across_versions"].values())
+    lines += ["", ("Every seed gives bit-identical numbers on every version: the versions differ by nothing, "
+                   "far less than the seed spread." if same else
+                   "Some seeds differ across versions: compare the differences with the seed spread above."), ""]
+    return lines
+
+
+def embedded_read_section() -> list[str]:
+    """First read of an embedded dataset, straight from xz against unpacked (bench/embedded_read.py)."""
+    path = Path("bench/results/embedded_read.json")
+    if not path.exists():
+        return []
+    d = json.loads(path.read_text())
+    lines = ["## Reading the embedded datasets (`bench/embedded_read.py` -> `bench/results/embedded_read.json`)", "",
+             f"A split's first read in a new process with an empty cache ({d['cpu']}; median of "
+             f"{d['rows'][0]['runs']} runs; seconds from the first import of lrvq.data to the windows): straight "
+             f"from the package's xz files, checksum included (what lrvq does), against unpacking the dataset to "
+             f"plain files first and reading those.", "",
+             "| split | straight from xz (s) | unpacked first (s) |", "|---|---|---|"]
+    for r in d["rows"]:
+        lines.append(f"| {r['dataset']} {r['split']} | {r['straight_median_s']:.2f} | {r['unpacked_median_s']:.2f} |")
+    return lines + [""]
 
 
 # ----------------------------------------------------------------------------- docs/RESULTS.md

@@ -14,7 +14,13 @@ The names are imported on first use, so ``import lrvq`` (and the ``lrvq`` comman
 does not pay for torch until something needs it.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version as _version
+
+try:
+    __version__ = _version("lrvq")  # pyproject.toml's, for a wheel and an editable install alike
+except PackageNotFoundError:  # the source folder on sys.path without an install
+    __version__ = "0+unknown"
+del PackageNotFoundError
 
 _API = ("Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot")
 _CONFIG = "Config"  # lrvq.config.Config: the settings of a training run (configs/*.yaml)

@@ -56,6 +56,7 @@ def test_cpu_model_and_summary(tr):
 
 
 def test_each_run_is_a_fresh_clone_with_shared_beside_it_and_the_file_is_written(tr, repo, tmp_path):
+    """With --shared, the data folder is linked beside each clone (the default links nothing)."""
     src, shared = repo
     out = tmp_path / "times.json"
     check = "test -f committed.txt && test ! -e untracked.txt && test -d ../shared/data && touch made_here"
@@ -69,6 +70,14 @@ def test_each_run_is_a_fresh_clone_with_shared_beside_it_and_the_file_is_written
         assert len(c["load_average_1min"]) == 3
     assert t["commands"]["tests"]["min_s"] >= 0.05
     assert not (src / "made_here").exists()  # the command ran in the clone, not in the source
+
+
+def test_by_default_a_clone_has_no_data_folder_and_an_empty_cache(tr, repo, tmp_path):
+    src, _ = repo
+    out = tmp_path / "times.json"
+    check = 'test ! -e ../shared && test ! -e "$XDG_CACHE_HOME" && test -z "${LRVQ_DATA:-}"'
+    assert tr.main(["--command", f"main={check}", "--repeats", "1", "--source", str(src), "--output", str(out)]) == 0
+    assert "no data folder anywhere" in json.loads(out.read_text())["how"]
 
 
 def test_a_failing_run_writes_nothing(tr, repo, tmp_path, capsys):

@@ -143,7 +143,7 @@ def test_the_main_command_prints_the_readme_sdd_row(real_wr):
     test split, so its output is the table's SDD row: the row's results file must be that run."""
     import re
 
-    from lrvq.weights import resolve_checkpoint, validated_sampling
+    from lrvq.checkpoints import resolve_checkpoint, validated_sampling
 
     readme = (ROOT / "README.md").read_text()
     main = re.findall(r"```bash\n(.*?)```", readme, flags=re.S)[0]
