@@ -2,6 +2,7 @@ import os
 import time
 
 import numpy as np
+import torch
 import pytest
 
 from lrvq.data import load_dataset
@@ -120,3 +121,24 @@ def test_a_cache_folder_that_cannot_be_written_costs_one_warning_and_nothing_els
         b = load_dataset("ethucy:hotel", "val")
     assert len(a) > 0 and len(b) > 0
     assert len(caught) == 1 and "cannot be written" in str(caught[0].message) and "LRVQ_CACHE" in str(caught[0].message)
+
+
+def test_an_entry_with_a_valid_fingerprint_but_inconsistent_arrays_is_rebuilt(tmp_path, monkeypatch):
+    """Round three: an entry is checked against itself (counts, shapes, finite values), not only
+    against its fingerprint: a crafted one is rebuilt with one notice, never used."""
+    import warnings
+
+    monkeypatch.setenv("LRVQ_CACHE", str(tmp_path / "cache"))
+    good = load_dataset("ethucy:hotel", "test")
+    (entry,) = (tmp_path / "cache").glob("ethucy-hotel-test-*.npz")
+    for craft in (lambda z: {**z, "counts": z["counts"][:-3]},
+                  lambda z: {**z, "future": np.where(np.arange(len(z["future"]))[:, None, None] == 7, np.nan, z["future"])}):
+        with np.load(entry, allow_pickle=False) as z:
+            arrays = craft({k: z[k] for k in z.files})
+        with open(entry, "wb") as f:
+            np.savez(f, **arrays)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            again = load_dataset("ethucy:hotel", "test")
+        assert again.num_agents == good.num_agents and torch.equal(again.scenes.future, good.scenes.future)
+        assert len(caught) == 1 and "is not consistent" in str(caught[0].message) and "rebuilt" in str(caught[0].message)

@@ -174,3 +174,21 @@ def test_real_locations_each_held_out_once():
     for loc in locations:  # a whole recording has at least the windows of its two parts
         held = load_dataset("ethucy:eth", "test", hold_out=loc).num_agents
         assert held >= README["eth"][0] - train[loc] + README["eth"][1] - val[loc]
+
+
+@pytest.mark.parametrize("line, message", [
+    ("30.0\t1.0\tnan\t1.0", r"line 4: 'x' is missing, NaN or infinite"),
+    ("30.0\t1.0\t2.0", r"line 4: 'y' is missing, NaN or infinite"),
+    ("35.0\t9.0\t2.0\t1.0", r"line 4: frame 35 is off the file's frame grid \(annotations every 10 frames\)"),
+    ("30.5\t9.0\t2.0\t1.0", r"line 4: frame 30.5 is not a whole number"),
+    ("0.0\t1.0\t5.0\t5.0", r"line 4: a second row for pedestrian 1 in frame 0"),
+])
+def test_every_row_rule_names_the_file_line_and_rule(tmp_path, line, message):
+    """Round three: a NaN, a short row, an off-grid frame or a repeated (pedestrian, frame) row is
+    refused where the file is read, naming the file, the line and the rule."""
+    rows = ["0.0\t1.0\t0.0\t1.0", "10.0\t1.0\t1.0\t1.0", "20.0\t1.0\t2.0\t1.0", line, "40.0\t1.0\t4.0\t1.0"]
+    f = tmp_path / "ethucy" / "eth" / "test" / "bad.txt"
+    f.parent.mkdir(parents=True)
+    f.write_text("\n".join(rows) + "\n")
+    with pytest.raises(DataError, match=r"bad.txt: " + message):
+        load_dataset("ethucy:eth", "test", data_dir=tmp_path)

@@ -66,3 +66,39 @@ def test_a_malformed_csv_in_a_data_folder_names_the_file_and_line(tmp_path, body
     (tmp_path / "sdd" / "test_trajnet.csv").write_text("frame,trackId,x,y,sceneId,metaId\n" + body)
     with pytest.raises(DataError, match=message):
         load_dataset("sdd", "test", data_dir=tmp_path)
+
+
+def _edited(write_sdd, tmp_path, edit):
+    """A synthetic TrajNet CSV with ``edit(df)`` applied to its rows (in file order)."""
+    path = write_sdd(tmp_path, "test")
+    df = pd.read_csv(path, dtype={"sceneId": object})
+    df = edit(df)
+    df.to_csv(path, index=False)
+    return df
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda df: df.assign(x=df.x.where(df.index != 5)), r"line 7: column 'x' is empty, NaN or infinite"),
+    (lambda df: df.assign(y=df.y.where(df.index != 3, np.inf)), r"line 5: column 'y' is empty, NaN or infinite"),
+    (lambda df: df.assign(frame=df.frame.where(df.index != 2, -12)), r"line 4: frame -12 is off the frame grid"),
+    (lambda df: df.assign(frame=df.frame.where(df.index != 2, df.frame + 1)), r"line 4: frame \d+ is off the frame grid"),
+    (lambda df: pd.concat([df, df.iloc[[4]]], ignore_index=True), r"line \d+: a second row for metaId \d+, frame \d+"),
+    (lambda df: df.drop(index=4).reset_index(drop=True), r"line \d+: metaId \d+ has 19 rows, expected 20"),
+    (lambda df: df.assign(trackId=df.trackId.where(df.index != 6, 999)), r"line \d+: metaId \d+: its rows name more than one trackId"),
+])
+def test_every_row_rule_names_the_file_line_and_rule(write_sdd, tmp_path, edit, message):
+    """Round three: NaN (a future row too), off-grid or duplicate frames, short windows and mixed
+    tracks are refused where the file is read, never scored."""
+    _edited(write_sdd, tmp_path, edit)
+    with pytest.raises(DataError, match=r"test_trajnet.csv: " + message):
+        load_dataset("sdd", "test", data_dir=tmp_path)
+
+
+def test_a_window_whose_frames_jump_is_refused(write_sdd, tmp_path):
+    def jump(df):  # one window's last step 24 frames after its 19th: on the grid, but not a window
+        meta = df.metaId.iloc[0]
+        last = df[df.metaId == meta].frame.idxmax()
+        return df.assign(frame=df.frame.where(df.index != last, df.frame + 12))
+    _edited(write_sdd, tmp_path, jump)
+    with pytest.raises(DataError, match=r"metaId \d+: its frames are not 12 apart"):
+        load_dataset("sdd", "test", data_dir=tmp_path)

@@ -100,6 +100,16 @@ def test_nba_bad_shape(tmp_path):
         load_dataset("nba-cle", "test", data_dir=tmp_path)
 
 
+def test_a_nan_position_names_the_array_and_index(tmp_path):
+    """Round three: a NaN in an NFL file is refused where it is read, never scored."""
+    traj = np.zeros((3, 24, 23, 2), np.float32)
+    traj[2, 11, 5, 1] = np.nan
+    (tmp_path / "nfl").mkdir()
+    np.savez(tmp_path / "nfl" / "nfl_test.npz", traj=traj)
+    with pytest.raises(DataError, match=r"nfl_test.npz: 'traj'\[2, 11, 5, 1\] \(scene 2, step 11, agent 5\) is NaN"):
+        load_dataset("nfl", "test", data_dir=tmp_path)
+
+
 def test_nfl_units_and_2017_filter(tmp_path):
     traj, source = write_nfl(tmp_path / "nfl" / "nfl_test.npz")
     s = load_dataset("nfl", "test", data_dir=tmp_path)

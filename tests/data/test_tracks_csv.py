@@ -141,8 +141,10 @@ def test_no_window_long_enough(tmp_path):
     check(tmp_path, good_lines(19), None, None, r"no window long enough.*20 consecutive.*longest track run is 19")
 
 
-def test_bad_frame_step_option(tmp_path):
-    check(tmp_path, good_lines(), None, None, "frame_step must be a positive integer", frame_step=0)
+@pytest.mark.parametrize("step", [0, -10, 1.5, True, float("inf"), 10**20])
+def test_bad_frame_step_option(tmp_path, step):
+    """Round three: an overflowing step is one error naming the option, not an OverflowError."""
+    check(tmp_path, good_lines(), None, None, "frame_step must be a positive integer below 2\\^53", frame_step=step)
 
 
 def test_blank_lines_keep_line_numbers(tmp_path):

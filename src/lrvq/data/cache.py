@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import warnings
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from lrvq import checks
 from lrvq.files import atomic_write
 
 from .paths import cache_dir
@@ -53,6 +53,30 @@ def _content_hash(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def inconsistency(arrays: dict[str, np.ndarray]) -> str | None:
+    """What is wrong with a cache entry's arrays, or None: windows ``past`` (N, Tp, 2) and
+    ``future`` (N, T, 2) of finite floats, with ``counts`` (agents per scene, each at least 1)
+    adding up to N, and one ``video`` per scene where there is one. A valid fingerprint does not
+    make a crafted or damaged entry right."""
+    past, future = arrays.get("past"), arrays.get("future")
+    if past is None and future is None:  # not an entry of windows
+        return None
+    if past is None or future is None:
+        return "past windows without future ones, or the reverse"
+    if "counts" not in arrays:  # fixed (N, A, T, 2) arrays of a reader that packs them itself
+        return None if np.isfinite(past).all() and np.isfinite(future).all() else "non-finite positions"
+    counts = arrays["counts"]
+    if past.ndim != 3 or future.ndim != 3 or past.shape[-1] != 2 or future.shape[-1] != 2:
+        return f"windows of shapes {past.shape} and {future.shape}"
+    if len(past) != len(future) or counts.ndim != 1 or (counts < 1).any() or int(counts.sum()) != len(past):
+        return f"{int(counts.sum())} agents in its counts for {len(past)} windows"
+    if "video" in arrays and arrays["video"].shape != counts.shape:
+        return f"{arrays['video'].shape[0]} videos for {len(counts)} scenes"
+    if not (np.isfinite(past).all() and np.isfinite(future).all()):
+        return "non-finite positions"
+    return None
 
 
 def entry_path(name: str, split: str, options: dict, version: int, root: Path | None = None) -> Path:
@@ -89,7 +113,11 @@ def cached_arrays(
     try:
         with np.load(path, allow_pickle=False) as z:
             if FINGERPRINT_KEY in z.files and np.array_equal(z[FINGERPRINT_KEY], fp):
-                return {k: z[k] for k in z.files if k != FINGERPRINT_KEY}
+                cached = {k: z[k] for k in z.files if k != FINGERPRINT_KEY}
+                problem = inconsistency(cached)
+                if problem is None:
+                    return cached
+                checks.warn(f"cache entry {path} is not consistent ({problem}); rebuilt from the data")
     except Exception:  # missing, unreadable, BadZipFile, ValueError, EOFError, ...: (re)build the entry
         pass
     arrays = build()
@@ -98,8 +126,8 @@ def cached_arrays(
     except (OSError, ValueError) as e:  # ValueError: lrvq.files.OutputError
         if path.parent not in _WARNED:  # one line per cache folder and process, however many entries
             _WARNED.add(path.parent)
-            warnings.warn(f"the cache folder {path.parent} cannot be written ({e}); working without a cache "
-                          f"(set LRVQ_CACHE to a writable folder to keep processed data between runs)", stacklevel=2)
+            checks.warn(f"the cache folder {path.parent} cannot be written ({e}); working without a cache "
+                          f"(set LRVQ_CACHE to a writable folder to keep processed data between runs)")
     return arrays
 
 

@@ -20,7 +20,7 @@ import pandas as pd
 from .paths import DataError
 from .sources import Source
 
-VERSION = 2  # 2: each scene's recording (``video``: index of its file) for carving validation by video
+VERSION = 3  # 3: rows checked (finite, frame grid, duplicates); 2: each scene's recording (``video``: index of its file) for carving validation by video
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 FOLDERS = ("train", "val", "test")
 # The places the recordings were filmed at: zara1 and zara2 are two recordings of one street, and
@@ -83,12 +83,46 @@ def gather(xy: np.ndarray, rows: np.ndarray, length: int) -> np.ndarray:
 
 
 def read_ethucy_file(path: Path) -> pd.DataFrame:
-    """One ``frame ped x y`` file (tab separated, no header) as a float DataFrame."""
+    """One ``frame ped x y`` file (tab separated, no header) as a float DataFrame, checked by
+    :func:`check_rows`."""
     try:
         df = pd.read_csv(path, sep=r"\s+", header=None, names=["frame", "ped", "x", "y"])
-        return df.astype(np.float64)
-    except (ValueError, pd.errors.ParserError) as e:
+        df = df.astype(np.float64)
+    except (ValueError, pd.errors.ParserError, UnicodeDecodeError, EOFError) as e:  # EOFError: a truncated .xz
         raise DataError(f"{path}: cannot read as 'frame ped x y' text: {e}") from None
+    check_rows(path, df)
+    return df
+
+
+def check_rows(path: Path, df: pd.DataFrame) -> None:
+    """The rules of an ETH/UCY file, each failure naming the file, the line and the rule: four
+    finite numbers per row; whole frames on the file's annotation grid (its most common gap between
+    distinct frames, 10 in every benchmark file, from its most common phase); one row per
+    (pedestrian, frame)."""
+    values = df.to_numpy(np.float64)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise DataError(f"{path}: line {row + 1}: {df.columns[col]!r} is missing, NaN or infinite; every row is "
+                        f"four finite numbers 'frame ped x y'")
+    frame = values[:, 0]
+    whole = frame == np.round(frame)
+    if not whole.all():
+        row = np.flatnonzero(~whole)[0]
+        raise DataError(f"{path}: line {row + 1}: frame {frame[row]:g} is not a whole number")
+    distinct = np.unique(frame)
+    if len(distinct) > 2:
+        gaps, counts = np.unique(np.diff(distinct), return_counts=True)
+        step = gaps[np.argmax(counts)]
+        phase, counts = np.unique(frame % step, return_counts=True)
+        off = np.flatnonzero(frame % step != phase[np.argmax(counts)])
+        if len(off):
+            raise DataError(f"{path}: line {off[0] + 1}: frame {frame[off[0]]:g} is off the file's frame grid "
+                            f"(annotations every {step:g} frames)")
+    dup = np.flatnonzero(df.duplicated(["frame", "ped"]).to_numpy())
+    if len(dup):
+        raise DataError(f"{path}: line {dup[0] + 1}: a second row for pedestrian {values[dup[0], 1]:g} in "
+                        f"frame {frame[dup[0]]:g} (one row per pedestrian and frame)")
 
 
 def ethucy_files(where: Source, scene: str, folder: str) -> list[Path]:

@@ -13,13 +13,62 @@ import pandas as pd
 
 from .paths import DataError
 
-VERSION = 2  # 2: each scene's video index (``video``) for carving validation by video
+VERSION = 3  # 2: each scene's video index (``video``) for carving validation by video; 3: rows checked
 COLUMNS = ["frame", "trackId", "x", "y", "sceneId", "metaId"]
+FRAME_STEP = 12  # video frames (30 fps) between two annotations of a TrajNet window: 0.4 s
 
 
 def sdd_file(split: str) -> str:
     """The data-folder path of one split's CSV."""
     return f"sdd/{split}_trajnet.csv"
+
+
+def _line(df: pd.DataFrame, positions) -> int:
+    """The file line of the first of the rows at ``positions`` (``df``'s index is the row order
+    of the file, its header being line 1)."""
+    return int(df.index[np.asarray(positions)].min()) + 2
+
+
+def check_rows(path: Path, df: pd.DataFrame, length: int) -> None:
+    """The rules of a TrajNet CSV, each failure naming the file, the line and the rule: finite
+    values; frames whole, not negative and on the annotation grid (every ``FRAME_STEP``-th video
+    frame); one row per (metaId, frame); ``length`` rows per metaId, ``FRAME_STEP`` frames apart,
+    of one track of one video."""
+    numbers = df[["frame", "trackId", "x", "y", "metaId"]]
+    bad = ~np.isfinite(numbers.to_numpy(np.float64))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise DataError(f"{path}: line {_line(df, [row])}: column {numbers.columns[col]!r} is empty, NaN or "
+                        f"infinite; every value must be a finite number")
+    if df["sceneId"].isna().any():
+        raise DataError(f"{path}: line {_line(df, np.flatnonzero(df['sceneId'].isna()))}: column 'sceneId' is empty")
+    frame = df["frame"].to_numpy(np.float64)
+    off = np.flatnonzero((frame < 0) | (frame % FRAME_STEP != 0))
+    if len(off):
+        raise DataError(f"{path}: line {_line(df, off)}: frame {frame[off[0]]:g} is off the frame grid (TrajNet frames "
+                        f"are whole, not negative, and multiples of {FRAME_STEP})")
+    dup = np.flatnonzero(df.duplicated(["metaId", "frame"], keep="first").to_numpy())
+    if len(dup):
+        raise DataError(f"{path}: line {_line(df, dup)}: a second row for metaId {df['metaId'].iloc[dup[0]]:g}, "
+                        f"frame {frame[dup[0]]:g} (one row per window and frame)")
+    order = df.sort_values(["metaId", "frame"], kind="stable")
+    meta = order["metaId"].to_numpy()
+    sizes = order.groupby("metaId", sort=True).size()
+    if (sizes != length).any():
+        bad_meta = sizes.index[np.flatnonzero((sizes != length).to_numpy())[0]]
+        rows = np.flatnonzero(df["metaId"].to_numpy() == bad_meta)
+        raise DataError(f"{path}: line {_line(df, rows)}: metaId {bad_meta:g} has {int(sizes[bad_meta])} rows, "
+                        f"expected {length} (a window of {length} steps)")
+    same = meta[1:] == meta[:-1]
+    gaps = np.diff(order["frame"].to_numpy(np.float64))
+    for column, bad in (("frame", same & (gaps != FRAME_STEP)),
+                        ("trackId", same & (order["trackId"].to_numpy()[1:] != order["trackId"].to_numpy()[:-1])),
+                        ("sceneId", same & (order["sceneId"].to_numpy()[1:] != order["sceneId"].to_numpy()[:-1]))):
+        if bad.any():
+            i = np.flatnonzero(bad)[0] + 1
+            rule = (f"its frames are not {FRAME_STEP} apart" if column == "frame"
+                    else f"its rows name more than one {column}")
+            raise DataError(f"{path}: line {int(order.index[i]) + 2}: metaId {meta[i]:g}: {rule}")
 
 
 def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, np.ndarray]:
@@ -40,11 +89,9 @@ def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, n
         if len(bad):
             raise DataError(f"{path}: line {bad[0] + 2}: column {column!r} holds {df[column].iloc[bad[0]]!r}, not a number")
         df[column] = values
+    check_rows(path, df, length)
     df = df.sort_values(["metaId", "frame"], kind="stable")
     meta, first, sizes = np.unique(df["metaId"].to_numpy(), return_index=True, return_counts=True)
-    if np.any(sizes != length):
-        bad = meta[np.flatnonzero(sizes != length)[0]]
-        raise DataError(f"{path}: metaId {bad} has {sizes[sizes != length][0]} rows, expected {length}")
     traj = df[["x", "y"]].to_numpy(np.float32).reshape(-1, length, 2)
     start = df["frame"].to_numpy()[first]
     video = pd.factorize(df["sceneId"].to_numpy()[first], sort=True)[0]

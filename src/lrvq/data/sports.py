@@ -14,7 +14,7 @@ import numpy as np
 
 from .paths import DataError, require_file
 
-VERSION = 2  # 2: each scene's game (``video``) for carving validation by game
+VERSION = 3  # 2: each scene's game (``video``) for carving validation by game; 3: finite positions checked
 YARD_M = 0.9144
 NBA_FT_PER_LED_M = 94 / 28  # LED's metres: court length 94 ft mapped to 28 m
 NBA_LED_HINT = (
@@ -37,6 +37,13 @@ def _check_traj(path: Path, traj: np.ndarray, steps: int, agents: int | None) ->
     ):
         want = f"(N, {steps}, {agents if agents else 'A'}, 2)"
         raise DataError(f"{path}: 'traj' has shape {traj.shape}, expected {want}")
+    if traj.dtype.kind not in "iuf":
+        raise DataError(f"{path}: 'traj' holds {traj.dtype}, not numbers")
+    bad = ~np.isfinite(traj)
+    if bad.any():
+        n, t, a, c = np.argwhere(bad)[0]
+        raise DataError(f"{path}: 'traj'[{n}, {t}, {a}, {c}] (scene {n}, step {t}, agent {a}) is NaN or infinite; "
+                        "every position must be finite")
 
 
 def _games(path: Path, z: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:

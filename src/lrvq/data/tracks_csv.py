@@ -8,11 +8,12 @@ scene per (scene value, start frame).
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from lrvq import checks
 
 from .ethucy import cut_windows
 from .paths import DataError
@@ -87,6 +88,14 @@ def _fail(path: Path, problems: list) -> None:
         raise DataError(f"{path}: line {line}, column {column!r}: {why}")
 
 
+def _whole_step(value) -> bool:
+    """A frame step: a whole number in (0, 2^53), not a bool (inf, NaN and text are not)."""
+    try:
+        return not isinstance(value, bool) and int(value) == value and 0 < value < MAX_FRAME
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 def parse_tracks_csv(path: Path, frame_step: int | None = None) -> dict:
     """Validated rows sorted by (scene, agent, frame), with labels, line numbers and frame step."""
     path = Path(path)
@@ -144,8 +153,8 @@ def parse_tracks_csv(path: Path, frame_step: int | None = None) -> dict:
         frame_step = int(gaps.min())
         where = rows["line"][1:][same_agent][np.argmin(gaps)]
         how = f"; frame_step was inferred as the smallest gap in a track, at line {where}"
-    elif int(frame_step) != frame_step or frame_step <= 0:
-        raise DataError(f"{path}: frame_step must be a positive integer, got {frame_step!r}")
+    elif not _whole_step(frame_step):
+        raise DataError(f"{path}: frame_step must be a positive integer below 2^53, got {frame_step!r}")
     frame_step = int(frame_step)
     off = np.flatnonzero(same_agent)[gaps % frame_step != 0] + 1
     if off.size:
@@ -195,8 +204,8 @@ def window_tracks_csv(
     traj = traj - np.repeat(origin, w.counts, axis=0)[:, None, :]
     span = float(np.abs(traj).max()) if traj.size else 0.0
     if span > 1e6:
-        warnings.warn(f"{path}: agents of one window are up to {span:.3g} apart; float32 keeps only "
-                      f"~{np.spacing(np.float32(span)):.2g} of precision at that distance", stacklevel=2)
+        checks.warn(f"{path}: agents of one window are up to {span:.3g} apart; float32 keeps only "
+                      f"~{np.spacing(np.float32(span)):.2g} of precision at that distance")
     traj = traj.astype(np.float32)
     return {
         "past": traj[:, :past_len],
