@@ -72,7 +72,10 @@ def main(argv: list[str] | None = None) -> int:
                  for i, s in enumerate(args.seeds)}
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                           text=True).stdout.strip()
+    probe = "from lrvq.data import data_source\ntry:\n    data_source('nfl')\n    print(1)\nexcept Exception:\n    print(0)"
+    found = _run([args.python[0], "-c", probe], dict(os.environ)).stdout.strip() == "1"
     result = {"measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "commit": head,
+              "external_data_found": found,  # False: the NFL and nba-cle tests skipped
               "command": f"lrvq evaluate --checkpoint sdd --limit {args.limit} --seed S --threads 1",
               "identical_across_versions": identical, "versions": versions}
     args.output.parent.mkdir(parents=True, exist_ok=True)

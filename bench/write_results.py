@@ -807,6 +807,9 @@ def torch_versions_section() -> list[str]:
         cells = " | ".join(f"{e['ade']:.4f} / {e['fde']:.4f}" for e in v["evaluations"])
         lines.append(f"| {v['torch']} | {tests} | {cells} | {v['ade_seed_spread']['std']:.3f} / "
                      f"{v['fde_seed_spread']['std']:.3f} |")
+    if d.get("external_data_found") is False:
+        lines += ["", "The suites ran in a checkout with no data folder anywhere above it, as on a new machine: "
+                      "the skipped tests are the ones that need NFL or nba-cle, which lrvq does not ship."]
     same = all(d["identical_across_versions"].values())
     lines += ["", ("Every seed gives bit-identical numbers on every version: the versions differ by nothing, "
                    "far less than the seed spread." if same else

@@ -239,3 +239,16 @@ def test_a_default_learned_reducer_of_fixed_k_gives_way_to_kmeans_for_another_k(
         assert fc.sampler_defaults(None, None, 3) == (200, "kmeans")
     with pytest.raises(ValueError, match="makes K=4 forecasts, got k=3"):
         fc.predict(tiny_runs.val, k=3, samples=6, select="learned", steps=2)
+
+
+def test_warnings_of_the_api_name_the_callers_line():
+    """Round three: not torch's no_grad wrapper, not an lrvq helper: the line that called lrvq."""
+    import warnings
+
+    model = lrvq.load("sdd")  # its default reducer makes K = 20: asked for 3, it warns and uses k-means
+    scenes = lrvq.load_dataset("sdd", "test").subset([0])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.predict(scenes, k=3, samples=6, steps=2)
+    (w,) = [w for w in caught if "learned reducer makes K=20" in str(w.message)]
+    assert w.filename == __file__

@@ -194,16 +194,16 @@ CASES = [
     Case("predict-output-device-node", lambda w: [*P, w.prior, "-i", w.csv, "-o", w.device or "SKIP"], 2,
          r"device node", lambda w: stat.S_ISCHR(os.lstat(w.device).st_mode) or pytest.fail("device replaced")),
     Case("predict-output-is-input", lambda w: [*P, w.prior, "-i", w.csv, "-o", w.csv], 2,
-         r"same file as the input"),
+         r"would replace .*, a file this command reads"),
     Case("predict-output-symlink-to-input", lambda w: [*P, w.prior, "-i", w.file, "-o", w.link], 2,
-         r"same file as the input", lambda w: w.file.read_text() == "keep me\n" or pytest.fail("input changed")),
+         r"would replace .*, a file this command reads", lambda w: w.file.read_text() == "keep me\n" or pytest.fail("input changed")),
     Case("evaluate-output-fifo", lambda w: [*EVAL_CKPT, w.prior, "-o", w.fifo], 2, r"FIFO"),
     Case("plot-output-fifo", lambda w: ["plot", "--checkpoint", w.prior, "-o", w.fifo, "--samples", "4", "--k", "2"],
          2, r"FIFO"),
     Case("export-output-fifo", lambda w: ["export", w.prior, w.fifo], 2, r"FIFO"),
     # 7. export onto its own source
     Case("export-in-place", lambda w: ["export", w.prior / "last.safetensors", w.prior / "last.safetensors"], 2,
-         r"same file as the input"),
+         r"would replace .*, a file this command reads"),
     # 14. outputs checked before any work
     Case("evaluate-output-directory", lambda w: [*EVAL_CKPT, w.prior, "-o", w.folder], 2, r"is a directory"),
     Case("evaluate-output-parent-is-file", lambda w: [*EVAL_CKPT, w.prior, "-o", w.file / "r.json"], 2,
@@ -256,9 +256,12 @@ CASES = [
     Case("resume-changed-codebook",
          lambda w: ["train", "vqvae", "--out", w.vq, "--resume", w.data, *TINY, "model.codebook=static"], 2,
          r"cannot be resumed or reused: model\.codebook: 'low_rank' -> 'static'"),
-    Case("resume-more-epochs-is-allowed",
+    Case("resume-with-another-validation-interval-needs-force",
          lambda w: ["train", "vqvae", "--out", w.vq, "--resume", "--no-progress", w.data, *TINY, "train.val_every=3"],
-         0, None),
+         2, r"resumed with other settings than it was started with: train\.val_every: 1 -> 3\. Pass --force"),
+    Case("resume-with-force-may-change-the-validation-interval",
+         lambda w: ["train", "vqvae", "--out", w.vq, "--resume", "--force", "--no-progress", w.data, *TINY,
+                    "train.val_every=3"], 0, None),
     # 9. NaN weights never give blank forecasts
     Case("nan-weights-predict", lambda w: [*P, _nan_checkpoint(w), "-i", w.csv, "-o", w.tmp / "nan.csv"], 2,
          r"NaN or infinite", lambda w: not (w.tmp / "nan.csv").exists() or pytest.fail("output written")),
@@ -277,26 +280,26 @@ CASES = [
     # ---- issue 47. D: no command writes over a file it reads
     Case("evaluate-output-is-its-checkpoint",
          lambda w: [*EVAL_CKPT, _copy(w, w.prior / "best.safetensors", "d1.safetensors"), "-o", w.tmp / "d1.safetensors"],
-         2, r"same file as the input"),
+         2, r"would replace .*, a file this command reads"),
     Case("predict-output-is-its-checkpoint",
          lambda w: [*P, _copy(w, w.prior / "best.safetensors", "d1p.safetensors"), "-i", w.csv, "-o", w.tmp / "d1p.safetensors"],
-         2, r"same file as the input"),
+         2, r"would replace .*, a file this command reads"),
     Case("evaluate-output-is-its-dataset-csv",
          lambda w: [*EVAL_CKPT, w.prior, "--dataset", f"csv:{_copy(w, w.csv, 'd1.csv')}", "--allow-other-dataset",
-                    "-o", w.tmp / "d1.csv"], 2, r"same file as the input"),
+                    "-o", w.tmp / "d1.csv"], 2, r"would replace .*, a file this command reads"),
     Case("evaluate-output-is-its-progress-file",
          lambda w: [*EVAL_CKPT, w.prior, "-o", w.tmp / "d2.json", "--progress-file", w.tmp / "d2.json"], 2,
-         r"same file as the input .*d2\.json", lambda w: not (w.tmp / "d2.json").exists() or pytest.fail("written")),
+         r"would replace .*d2\.json, a file this command reads", lambda w: not (w.tmp / "d2.json").exists() or pytest.fail("written")),
     Case("train-prior-out-holds-its-vqvae",
          lambda w: ["train", "prior", "--vqvae", _only_best(w, w.vq, "d3") / "best.safetensors", "--out", w.tmp / "d3",
-                    "--no-progress", w.data, *TINY], 2, r"run file .*best\.safetensors is the same file as the input",
+                    "--no-progress", w.data, *TINY], 2, r"run file .*best\.safetensors would replace .*, a file this command reads",
          lambda w: read_checkpoint(w.tmp / "d3" / "best.safetensors")[1]["stage"] == "vqvae" or pytest.fail("replaced")),
     Case("train-vqvae-out-holds-its-init",
          lambda w: ["train", "vqvae", "--init", _only_best(w, w.vq, "d3b") / "best.safetensors", "--out", w.tmp / "d3b",
-                    "--no-progress", w.data, *TINY], 2, r"run file .*best\.safetensors is the same file as the input"),
+                    "--no-progress", w.data, *TINY], 2, r"run file .*best\.safetensors would replace .*, a file this command reads"),
     Case("export-onto-its-runs-resume-state",
          lambda w: ["export", _copy(w, w.prior, "d4"), w.tmp / "d4" / "last.safetensors"], 2,
-         r"same file as the input .*d4/last\.safetensors",
+         r"would replace .*d4/last\.safetensors, a file this command reads",
          lambda w: "optimizer" in read_checkpoint(w.tmp / "d4" / "last.safetensors")[1] or pytest.fail("replaced")),
     # ---- S: settings that gave silently wrong results
     Case("lr-infinite", lambda w: ["train", "vqvae", "--out", w.tmp / "s4a", w.data, *TINY, "train.lr=inf"], 2,
@@ -321,10 +324,10 @@ CASES = [
     Case("metadata-claims-a-huge-model",
          lambda w: [*EVAL_CKPT, _crafted(w, "huge", lambda t, m: (_set(m, "config.model.d_model", 4096),
                                                                    _set(m, "config.model.mlp_dim", 1000000)))], 2,
-         r"do not fit the model built from the config"),
+         r"its config: config key model\.mlp_dim must be >= 1 and <= 4096, got 1000000"),
     Case("metadata-claims-a-huge-codebook",
          lambda w: [*EVAL_CKPT, _crafted(w, "huge_c", lambda t, m: _set(m, "config.model.codebook_size", 10**12))], 2,
-         r"do not fit the model built from the config"),
+         r"config key model\.codebook_size must be >= 2 and <= 65536"),
     Case("metadata-without-config", lambda w: [*EVAL_CKPT, _crafted(w, "noconfig", lambda t, m: m.pop("config"))], 2,
          r"its metadata has no config"),
     Case("metadata-negative-past-len",
@@ -600,7 +603,7 @@ def test_predict_refuses_nan_in_a_real_agents_past_without_a_mask(forecaster):
 @pytest.mark.parametrize("kwargs, message", [
     ({"batch_size": -1}, r"batch_size must be a positive integer, got -1"),
     ({"batch_size": 0}, r"batch_size must be a positive integer, got 0"),
-    ({"seed": 1.5}, r"seed must be an integer, got 1\.5"),
+    ({"seed": 1.5}, r"seed must be an integer >= 0, got 1\.5"),
     ({"steps": 1.5}, r"steps must be a positive integer, got 1\.5"),
     ({"k": True}, r"k must be a positive integer, got True"),
     ({"samples": 0}, r"samples must be a positive integer, got 0"),
@@ -638,10 +641,14 @@ def test_predict_on_no_agents_is_a_clear_error(forecaster):
         forecaster.predict(np.zeros((1, 0, 8, 2)), k=2, samples=4)
 
 
-def test_a_billion_samples_are_refused_before_any_allocation(forecaster):
-    """R3: the memory estimate refuses at once, naming the limit and how to change it."""
-    with pytest.raises(ValueError, match=r"above the memory limit of 8 GB.*LRVQ_MEMORY_LIMIT_GB"):
+def test_a_billion_samples_are_refused_before_any_allocation(forecaster, monkeypatch):
+    """R3: the number of guesses is bounded, and the memory estimate refuses at once within the
+    bound, naming the limit and how to change it."""
+    with pytest.raises(ValueError, match=r"samples must be a positive integer of at most 10000, got 1000000000"):
         forecaster.predict(_pasts(), k=2, samples=10**9)  # before the fix: an allocator traceback
+    monkeypatch.setenv("LRVQ_MEMORY_LIMIT_GB", "0.001")
+    with pytest.raises(ValueError, match=r"above the memory limit of 0.001 GB.*LRVQ_MEMORY_LIMIT_GB"):
+        forecaster.predict(_pasts(), k=2, samples=10**4)
 
 
 def test_ten_thousand_agents_in_one_frame_are_refused_up_front(w, tmp_path, capsys, monkeypatch):
@@ -661,15 +668,18 @@ def test_ten_thousand_agents_in_one_frame_are_refused_up_front(w, tmp_path, caps
 
 
 def test_a_crafted_huge_model_is_refused_quickly(w):
-    """R1: metadata claiming d_model=4096, mlp_dim=1e6 in a small file: refused by shape, in
-    well under a second and without building the model (it would need ~23 GB)."""
+    """R1: metadata claiming d_model=4096, mlp_dim=1e6 in a small file: refused by the config's
+    bounds, and within them (mlp_dim=4096) by shape on the meta device, without building the model."""
     import lrvq
 
     path = _crafted(w, "huge", lambda t, m: (_set(m, "config.model.d_model", 4096),
                                              _set(m, "config.model.mlp_dim", 1000000)))
     assert path.stat().st_size < 2e6
+    with pytest.raises(ValueError, match=r"config key model\.mlp_dim must be >= 1 and <= 4096"):
+        lrvq.load(str(path))  # before, ~23 GB and the OOM killer
+    path = _crafted(w, "wide", lambda t, m: (_set(m, "config.model.d_model", 4096), _set(m, "config.model.mlp_dim", 4096)))
     with pytest.raises(ValueError, match=r"do not fit the model built from the config"):
-        lrvq.load(str(path))  # checked on the meta device: before, ~23 GB and the OOM killer
+        lrvq.load(str(path))  # checked on the meta device
 
 
 def test_shipped_names_stay_in_the_weights_folder(w, tmp_path, monkeypatch):
@@ -699,8 +709,15 @@ def test_a_local_file_shadowing_a_shipped_name_is_warned_about(w, tmp_path, monk
 def test_the_pixel_sdd_model_warns_on_a_metre_csv(w, tmp_path, capsys):
     """U7: predict reads CSVs as metres; the pixel model says so instead of forecasting silently."""
     assert _run(*P, "sdd", "-i", w.csv, "-o", tmp_path / "px.csv", "--samples", "4", "--k", "2", "--no-progress") == 0
-    assert re.search(r"lrvq: warning: .*tracks CSVs are read as 'm', but this model forecasts 'px'",
+    assert re.search(r"lrvq: warning: .*the tracks are read as 'm' \(--unit\), but this model forecasts 'px'",
                      capsys.readouterr().err)
+
+
+def test_the_readme_predict_example_runs_without_a_warning(tmp_path, capsys):
+    """The bundled example is SDD pixels: read with --unit px, the pixel model forecasts it silently."""
+    assert _run("predict", "--checkpoint", "sdd", "--input", "example:sdd_nexus_3", "--unit", "px", "--select", "kmeans", "-o",
+                tmp_path / "f.csv", "--samples", "4", "--k", "2", "--steps", "2", "--no-progress") == 0
+    assert "warning" not in capsys.readouterr().err and (tmp_path / "f.csv").stat().st_size > 0
 
 
 def test_own_metre_tracks_are_accepted_by_a_metre_model_in_the_api(w):
@@ -824,7 +841,7 @@ def test_resume_of_a_checkpoint_without_fingerprint_is_allowed(w, tmp_path):
     tensors, meta = read_checkpoint(run / "last.safetensors")
     meta.pop("data_fingerprint", None)
     write_tensors(run / "last.safetensors", tensors, meta)
-    assert _run("train", "vqvae", "--out", run, "--resume", "--no-progress", w.data, *TINY, "train.epochs=2") == 0
+    assert _run("train", "vqvae", "--out", run, "--resume", "--force", "--no-progress", w.data, *TINY, "train.epochs=2") == 0
     assert "data_fingerprint" in read_checkpoint(run / "last.safetensors")[1]
 
 

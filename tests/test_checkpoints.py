@@ -85,7 +85,7 @@ def test_export_refuses_to_overwrite_its_source(tmp_path):
     path = tmp_path / "last.safetensors"
     write_tensors(path, {**_weights(_mlp()), "optim.0.step": torch.tensor(1.0)}, {"stage": "prior"})
     before = path.read_bytes()
-    with pytest.raises(OutputError, match="same file as the input"):
+    with pytest.raises(OutputError, match="would replace .*, a file this command reads"):
         export_checkpoint(path, path)
     assert path.read_bytes() == before
 
@@ -104,3 +104,17 @@ def test_export_drops_the_machines_data_folder(tmp_path):
     assert meta["config"] == {"data": {"dataset": "sdd", "data_dir": None}, "model": {"d_model": 4}}
     assert all(torch.equal(tensors[k], v) for k, v in _weights(_mlp()).items())
     assert read_checkpoint(src)[1]["config"]["data"]["data_dir"] == "/home/someone/data"  # source untouched
+
+
+@pytest.mark.parametrize("key, value", [("d_model", 10**9), ("layers", 10**6), ("codebook_size", 10**9)])
+def test_size_like_metadata_is_bounded_before_anything_is_built(tmp_path, key, value):
+    """Round three: a crafted file claiming a huge model is refused by the config's bounds, at once,
+    naming the file and the key (before: a storage overflow, or minutes building a million layers)."""
+    import lrvq
+    from lrvq.checkpoints import resolve_checkpoint
+
+    tensors, meta = read_checkpoint(resolve_checkpoint("ethucy-hotel"))
+    meta["config"]["model"][key] = value
+    write_tensors(tmp_path / "evil.safetensors", tensors, meta)
+    with pytest.raises(ValueError, match=rf"evil.safetensors: its config: config key model.{key} must be >= "):
+        lrvq.load(str(tmp_path / "evil.safetensors"))

@@ -176,3 +176,64 @@ def test_the_command_line_is_the_only_argparse_user():
         text = path.read_text()
         assert "argparse" not in text, path
         assert "lrvq.cli" not in text and "from lrvq import cli" not in text, path
+
+
+def test_no_output_lands_on_a_dataset_file_or_in_a_data_or_cache_folder(tmp_path, monkeypatch, capsys):
+    """Round three: outputs are checked against the files and folder the chosen dataset reads and
+    against the cache folder, before any work; the refused file is left as it was."""
+    from lrvq.data.sources import export_dataset
+
+    data = tmp_path / "D"
+    export_dataset("sdd", data)
+    csv = data / "sdd" / "test_trajnet.csv"
+    before = csv.read_bytes()
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setenv("LRVQ_CACHE", str(cache))
+    base = ["evaluate", "--dataset", "sdd", "--method", "cv", "--data-dir", str(data), "--limit", "2", "--no-progress"]
+    for flag, target in (("-o", csv), ("-o", data / "sdd" / "new.json"), ("-o", cache / "r.json"),
+                         ("--progress-file", csv)):
+        capsys.readouterr()
+        assert cli.main([*base, flag, str(target)]) == 2
+        err = capsys.readouterr().err
+        assert "data or cache folder this command reads" in err and "delete" not in err, err
+    assert csv.read_bytes() == before and not (data / "sdd" / "new.json").exists()
+    assert cli.main([*base, "-o", str(tmp_path / "ok.json")]) == 0  # beside the folder is fine
+
+
+def test_export_writes_safetensors_only(tmp_path, capsys):
+    target = tmp_path / "weights.txt"
+    target.write_text("mine\n")
+    assert cli.main(["export", "ethucy-hotel", str(target)]) == 2
+    assert "give a .safetensors file name" in capsys.readouterr().err and target.read_text() == "mine\n"
+
+
+def test_a_reducer_runs_guess_cache_is_one_of_its_checkpoints_files(tmp_path):
+    from lrvq.checkpoints import checkpoint_files
+
+    (tmp_path / "run" / "guesses" / "val").mkdir(parents=True)
+    files = checkpoint_files(tmp_path / "run" / "best.safetensors")
+    assert tmp_path / "run" / "guesses" in files and tmp_path / "run" / "last.safetensors" in files
+
+
+@pytest.mark.parametrize("args, message", [
+    (["evaluate", "--checkpoint", "sdd", "--limit", "2", "--seed", "99999999999999999999999"],
+     r"argument --seed: must be an integer >= 0 of at most 9223372036854775807"),
+    (["evaluate", "--checkpoint", "sdd", "--val-fraction", "2"], r"argument --val-fraction: must be a number >= 0 and < 1"),
+    (["evaluate", "--checkpoint", "sdd", "--val-fraction", "-0.5"], r"argument --val-fraction: must be a number >= 0"),
+    (["evaluate", "--checkpoint", "sdd", "--kmeans-restarts", "100000"], r"argument --kmeans-restarts: must be a positive integer of at most 1000"),
+    (["predict", "--checkpoint", "sdd", "-i", "example:sdd_nexus_3", "-o", "f.csv", "--frame-step", "99999999999999999999"],
+     r"argument --frame-step: must be a positive integer of at most 1000000000"),
+    (["plot", "--checkpoint", "sdd", "-o", "x.txt"], r"plot writes an image: give an output ending in .png"),
+    (["plot", "--checkpoint", "sdd", "--scene", "0", "0", "-o", "x.png"], r"--scene names scene 0 more than once"),
+])
+def test_out_of_range_options_are_one_line_naming_the_option(tmp_path, monkeypatch, capsys, args, message):
+    """Round three: every number-like option is bounded where it is parsed, before any work."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = cli.main(args)
+    except SystemExit as e:  # argparse's own refusal
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and re.search(message, err) and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())  # nothing written

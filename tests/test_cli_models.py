@@ -124,7 +124,7 @@ def test_evaluate_sampler_knobs_are_used_and_recorded(runs, capsys, flag, value,
 
 @pytest.mark.parametrize("flag, value, key, recorded, bads, message", [
     ("--time-weight", 3, "kmeans_time_weight", 3.0, ("-1", "nan", "inf"), "number >= 0"),
-    ("--kmeans-restarts", 5, "kmeans_restarts", 5, ("0", "-2", "1.5"), "positive int"),
+    ("--kmeans-restarts", 5, "kmeans_restarts", 5, ("0", "-2", "1.5"), "restarts"),
 ])
 def test_evaluate_kmeans_knobs_are_used_and_recorded(runs, capsys, flag, value, key, recorded, bads, message):
     """--time-weight and --kmeans-restarts reach the per-agent k-means (other forecasts from the same
@@ -545,6 +545,16 @@ def test_train_reducer_then_select_learned(runs, capsys):
     assert "best of 8 guesses" in capsys.readouterr().out
     assert _main("train", "reducer", "--model", root / "prior", "--out", out, "--no-progress", *REDUCER) == 2
     assert "--resume" in capsys.readouterr().err
+    # round three: a resume with another number of guesses is refused before any guess is drawn
+    chunks = {p: p.read_bytes() for p in (out / "guesses").rglob("*") if p.is_file()}
+    assert _main("train", "reducer", "--model", root / "prior", "--out", out, "--resume", "--no-progress",
+                 *REDUCER, "reducer.samples=10") == 2
+    assert "reducer.samples: 8 -> 10" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in (out / "guesses").rglob("*") if p.is_file()} == chunks
+    # and an override the stage would ignore is an error, not dropped
+    assert _main("train", "reducer", "--model", root / "prior", "--out", root / "r2", "--no-progress",
+                 *REDUCER, "data.dataset=sdd") == 2
+    assert "data.dataset=sdd would be ignored" in capsys.readouterr().err and not (root / "r2").exists()
     res = root / "learned_{select}.json"
     assert _main("evaluate", "--checkpoint", out, "--k", 3, "--samples", 8, "--steps", 2, "--limit", 2,
                  "--select", "kmeans,learned,learned-scene", "--output", res, "--no-progress") == 0

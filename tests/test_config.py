@@ -57,3 +57,17 @@ def test_select_names_match_the_sampler():
 
     assert set(_SELECT_NAMES) == set(SCENE_COHERENT)
     assert Config.load(None, ["prior.select=kmeans,kmeans-scene"]).prior.select == "kmeans,kmeans-scene"
+
+
+def test_a_bundled_config_is_named_without_a_path(tmp_path, monkeypatch):
+    """--config sdd-fast works from any folder (the configs ship inside the package); a file of
+    that name in the working folder wins; an unknown name lists the bundled ones."""
+    from lrvq.config import Config, ConfigError, config_path
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("sdd-fast", "sdd-fast.yaml", "configs/sdd-fast.yaml"):
+        assert Config.load(name).train.out_dir == "runs/sdd-fast"
+    (tmp_path / "sdd-fast.yaml").write_text("train:\n  out_dir: runs/mine\n")
+    assert config_path("sdd-fast.yaml").resolve() == tmp_path / "sdd-fast.yaml"
+    with pytest.raises(ConfigError, match=r"not the name of a bundled config \(ethucy, ethucy-cpu, .*sdd-fast\)"):
+        Config.load("nope")

@@ -1,7 +1,6 @@
 """The bundled configs sdd.yaml, nba.yaml and nfl.yaml claim the authors' settings: check that they hold
 them (paper Sec. 4 "Implementation Details" and ../shared/METHOD.md)."""
 
-from pathlib import Path
 
 import pytest
 

@@ -52,7 +52,7 @@ def test_symlink_to_a_fifo_is_refused(tmp_path):
 def test_output_equal_to_an_input_is_refused(tmp_path):
     src = tmp_path / "in.csv"
     src.write_text("data")
-    with pytest.raises(OutputError, match="same file as the input"):
+    with pytest.raises(OutputError, match="would replace .*, a file this command reads"):
         atomic_write(tmp_path / "." / "in.csv", _write("x"), inputs=[src])
     assert src.read_text() == "data"
 
@@ -105,13 +105,13 @@ def test_a_hard_link_to_an_input_is_the_same_file(tmp_path):
     src = tmp_path / "in.csv"
     src.write_text("data")
     os.link(src, tmp_path / "hard.csv")
-    with pytest.raises(OutputError, match="same file as the input"):
+    with pytest.raises(OutputError, match="would replace .*, a file this command reads"):
         check_output(tmp_path / "hard.csv", inputs=[src])
 
 
 def test_an_output_equal_to_an_input_that_does_not_exist_yet_is_refused(tmp_path):
     """Two outputs of one command (``-o x --progress-file x``): neither exists yet."""
-    with pytest.raises(OutputError, match="same file as the input"):
+    with pytest.raises(OutputError, match="would replace .*, a file this command reads"):
         check_output(tmp_path / "x.json", inputs=[tmp_path / "sub" / ".." / "x.json"])
 
 
@@ -148,6 +148,23 @@ def test_a_run_folder_may_not_replace_an_input(tmp_path):
     from lrvq.files import check_run_folder
 
     (tmp_path / "best.safetensors").write_text("stage 1")
-    with pytest.raises(OutputError, match=r"run file .*best\.safetensors is the same file as the input"):
+    with pytest.raises(OutputError, match=r"run file .*best\.safetensors would replace .*, a file this command reads"):
         check_run_folder(tmp_path, [tmp_path / "best.safetensors"])
     check_run_folder(tmp_path / "other", [tmp_path / "best.safetensors"])
+
+
+def test_json_is_always_standard_and_says_where_a_value_was_not_finite(tmp_path):
+    """Round three: one writer; no NaN or Infinity tokens, which are not JSON."""
+    import json
+    import math
+
+    from lrvq.files import finite_json, write_json_atomic
+
+    path = write_json_atomic(tmp_path / "r.json", {"horizons": {"4.8": {"ade": math.nan, "fde": 1.5}},
+                                                   "rows": [math.inf, 2]})
+    text = path.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    back = json.loads(text)
+    assert back["horizons"]["4.8"] == {"ade": None, "fde": 1.5} and back["rows"] == [None, 2]
+    assert back["non_finite"]["keys"] == ["horizons.4.8.ade", "rows[0]"]
+    assert json.loads(finite_json({"a": 1.0})) == {"a": 1.0}  # nothing to say: no note

@@ -21,7 +21,9 @@ import numpy as np
 import torch
 
 from lrvq import checks
-from lrvq.rng import SceneRNG
+from lrvq import (
+    data as lrvq_data,  # looked up at call time (tests stand in for load_dataset)
+)
 from lrvq.checkpoints import (
     check_dataset,
     dataset_family,
@@ -30,15 +32,21 @@ from lrvq.checkpoints import (
     resolve_checkpoint,
     validated_sampling,
 )
-from lrvq import data as lrvq_data  # looked up at call time (tests stand in for load_dataset)
 from lrvq.data.batch import DatasetInfo, SceneBatch, SceneSet
 from lrvq.evaluation import model_report
 from lrvq.evaluation.baselines import BASELINES, get_baseline
-from lrvq.evaluation.report import (evaluate_modes, evaluate_predictor, format_flat, format_table, read_json,
-                                   write_json)
+from lrvq.evaluation.report import (
+    evaluate_modes,
+    evaluate_predictor,
+    format_flat,
+    format_table,
+    read_json,
+    write_json,
+)
 from lrvq.models.lrvq import LRVQ, ForecastPredictor
-from lrvq.sampling import is_scene_coherent, parse_selects
 from lrvq.resources import is_shipped
+from lrvq.rng import SceneRNG
+from lrvq.sampling import is_scene_coherent, parse_selects
 
 __all__ = ["Forecast", "Forecaster", "Results", "evaluate", "evaluate_selections", "load", "load_dataset", "plot"]
 
@@ -172,10 +180,9 @@ class Forecaster:
             select = self.default_select
             red = self.model.reducer
             if select == "learned" and k is not None and red is not None and not red.uses_centroids and k != red.k:
-                import warnings
 
-                warnings.warn(f"{self.source}: its learned reducer makes K={red.k} forecasts, not k={k}: "
-                              "reducing by kmeans (the paper's) instead", stacklevel=3)
+                checks.warn(f"{self.source}: its learned reducer makes K={red.k} forecasts, not k={k}: "
+                              "reducing by kmeans (the paper's) instead")
                 select = "kmeans"
         return (self.default_samples if samples is None else samples), select
 
@@ -348,7 +355,7 @@ def load(name_or_path: str | Path, device: str | torch.device = "cpu",
     """
     temperature = None if temperature is None else checks.number("temperature", temperature, 0, strict=True)
     time_weight = None if time_weight is None else checks.number("time_weight", time_weight, 0)
-    kmeans_restarts = checks.optional_integer("kmeans_restarts", kmeans_restarts, 1)
+    kmeans_restarts = checks.optional_integer("kmeans_restarts", kmeans_restarts, 1, 1000)
     speed_cap = None if speed_cap is None else checks.number("speed_cap", speed_cap, 0, strict=True, inf=True,
                                                              note="inf: no cap")
     guidance = None if guidance is None else checks.number("guidance", guidance, 0)
@@ -499,6 +506,8 @@ def evaluate(
     """
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    if len(scenes) == 0 or scenes.num_agents == 0:
+        raise ValueError(f"nothing to evaluate: the {scenes.split} split of {scenes.info.name} has no scenes")
     if isinstance(model, Forecaster):
         samples, select = model.sampler_defaults(samples, select, k)
     else:  # a baseline draws its own K
@@ -577,6 +586,8 @@ def evaluate_selections(
         raise TypeError(f"evaluate_selections needs a Forecaster (lrvq.load), got {type(model).__name__}")
     if not isinstance(scenes, SceneSet):
         raise TypeError(f"scenes must be a SceneSet (lrvq.load_dataset(...)), got {type(scenes).__name__}")
+    if len(scenes) == 0 or scenes.num_agents == 0:
+        raise ValueError(f"nothing to evaluate: the {scenes.split} split of {scenes.info.name} has no scenes")
     samples = model.default_samples if samples is None else samples
     k, samples, steps, seed, batch_size = checks.sampling(k, samples, steps, seed, batch_size)
     _check_scenes(model, scenes, allow_other_dataset)

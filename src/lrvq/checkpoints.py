@@ -201,7 +201,6 @@ def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow:
     checkpoint's unit. ``allow`` turns the error into a warning.
     ``unit``: the other dataset's unit when it is not a known spec (e.g. synthetic data).
     """
-    import warnings
 
     from lrvq.data import dataset_info
 
@@ -221,7 +220,7 @@ def check_dataset(meta: dict[str, Any], dataset: str, source: str | Path, allow:
                "scores there would mix datasets" + ("" if trained_unit == other else " and units"))
     if not allow:
         raise ValueError(f"{message}; {hint}")
-    warnings.warn(message, stacklevel=2)
+    checks.warn(message)
 
 
 def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Config, DatasetInfo]:
@@ -235,7 +234,8 @@ def read_stage(path: str | Path, stage: str) -> tuple[dict, dict[str, Any], Conf
     try:
         cfg = Config.from_dict(meta["config"], source=f"{path}: its config")
     except ConfigError as e:
-        raise ValueError(str(e)) from None
+        text = str(e)
+        raise ValueError(text if text.startswith(str(path)) else f"{path}: its config: {text}") from None
     info = info_from_dict(meta.get("info"), path)
     if stage == "prior":
         meta["lambda_xi"] = checks.number(f"{path}: lambda_xi", meta.get("lambda_xi"), 0)
@@ -356,7 +356,6 @@ def resolve_checkpoint(name_or_path: str) -> Path:
     A local file or folder named like a shipped model is used, with a warning that it shadows
     the shipped one. A name that is none of these is a ``FileNotFoundError`` saying what was tried.
     """
-    import warnings
 
     text = str(name_or_path)
     path = Path(text)
@@ -364,9 +363,9 @@ def resolve_checkpoint(name_or_path: str) -> Path:
     local = path if path.is_file() else path / "best.safetensors" if (path / "best.safetensors").is_file() else None
     if local is not None:
         if is_shipped:
-            warnings.warn(f"{text!r} names the local {'file' if local == path else 'run folder'} {local}, which "
+            checks.warn(f"{text!r} names the local {'file' if local == path else 'run folder'} {local}, which "
                           f"shadows the shipped model {text!r}; using the local one (give "
-                          f"{resources.shipped_model(text)} for the shipped model)", stacklevel=2)
+                          f"{resources.shipped_model(text)} for the shipped model)")
         return local
     if is_shipped:
         return resources.shipped_model(text)
@@ -384,7 +383,8 @@ def resolve_checkpoint(name_or_path: str) -> Path:
 def checkpoint_files(path: str | Path) -> list[Path]:
     """The files a command that reads the checkpoint ``path`` must never overwrite: the file,
     and when it lies in a run folder, that run's own files (its resume state, best checkpoint,
-    their JSON and the log)."""
+    their JSON, the log, and a reducer run's guess cache ``guesses/``, inside which nothing may be
+    written)."""
     from lrvq.files import RUN_FILES
 
     path = Path(path)
@@ -392,6 +392,8 @@ def checkpoint_files(path: str | Path) -> list[Path]:
     files = [path]
     if path.name in RUN_FILES:
         files += [folder / name for name in RUN_FILES if name != path.name]
+        if (folder / "guesses").is_dir():
+            files.append(folder / "guesses")
     return files
 
 
@@ -412,6 +414,9 @@ def export_checkpoint(source: str | Path, target: str | Path, half: bool = True,
     source_path = resolve_checkpoint(str(source))
     inputs = checkpoint_files(source_path)
     check_output(target, inputs=inputs)  # never strip a checkpoint (or its run's resume state) in place
+    if Path(target).suffix != ".safetensors":
+        raise ValueError(f"export target {target}: give a .safetensors file name (the weights are written in "
+                         "that format; nothing was written)")
     tensors, meta = read_checkpoint(source_path)
     model = {k: v for k, v in tensors.items() if k.startswith("model.")}
     if not model:

@@ -96,13 +96,13 @@ def add_data_arguments(parser: argparse.ArgumentParser, split: str | None = "tes
                             help=f"split to use (default: {split})")
     parser.add_argument("--data-dir", default=None,
                         help=DATA_DIR_HELP)
-    parser.add_argument("--val-fraction", type=float, default=0.1,
+    parser.add_argument("--val-fraction", type=_fraction, default=0.1,
                         help="fraction of train scenes held out as val (default: 0.1)")
-    parser.add_argument("--split-seed", type=int, default=0,
+    parser.add_argument("--split-seed", type=_seed, default=0,
                         help="seed of the train/val split (default: 0)")
     parser.add_argument("--val-by", default="scene", choices=("scene", "video"),
                         help="carve val by whole scenes or whole videos (sdd, ethucy) or games (nba-cle, nfl) (default: scene; "
-                             "a checkpoint's own setting wins)")
+                             "a checkpoint's own setting wins on its own dataset)")
     parser.add_argument("--hold-out", default="", choices=("", *HOLD_OUT_LOCATIONS),
                         help="ETH/UCY: leave this training location out of train and val and use its whole "
                              "recordings as the test split (cross-validation; a checkpoint's own setting wins)")
@@ -135,7 +135,10 @@ def _option(label: str, parse: Callable, check: Callable, **limits) -> Callable[
     return convert
 
 
-_positive_int = _option("positive int", int, "integer", low=1)
+_positive_int = _option("positive int", int, "integer", low=1, high=10**9)
+_seed = _option("seed", int, "integer", low=0, high=2**63 - 1)
+_fraction = _option("fraction", float, "number", low=0, below=1)
+_restarts = _option("restarts", int, "integer", low=1, high=1000)
 _temperature = _option("temperature", float, "number", low=0, strict=True)
 TEMPERATURE_HELP = ("the prior's sampling temperature (x0 logits divided by it; default: the one chosen on "
                     "validation for a shipped model, else 1, the paper's)")
@@ -161,7 +164,7 @@ GUIDANCE_HELP = ("classifier-free guidance scale g of a prior trained with prior
 SAMPLER_FLAGS = (
     ("--temperature", "temperature", _temperature, TEMPERATURE_HELP, "the prior's"),
     ("--time-weight", "time_weight", _time_weight, TIME_WEIGHT_HELP, "the forecaster's k-means'"),
-    ("--kmeans-restarts", "kmeans_restarts", _positive_int, KMEANS_RESTARTS_HELP, "the forecaster's k-means'"),
+    ("--kmeans-restarts", "kmeans_restarts", _restarts, KMEANS_RESTARTS_HELP, "the forecaster's k-means'"),
     ("--speed-cap", "speed_cap", _speed_cap, SPEED_CAP_HELP, "the forecaster's"),
     ("--guidance", "guidance", _guidance, GUIDANCE_HELP, "the prior's"),
 )
@@ -232,7 +235,7 @@ def _build_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=_positive_int, default=None,
                    help="evaluate only the first N scenes of the split (quick checks)")
     p.add_argument("--output", "-o", default=None, help="write the results JSON here")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="sampling seed (default: 0)")
     p.add_argument("--progress-file", default=None, metavar="FILE",
                    help="save the running sums here after every batch and continue from them if the "
                         "file exists (a killed run resumes with the same numbers); removed once the "
@@ -265,7 +268,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             k=args.k, samples=args.samples, select=args.select, steps=args.steps, sampler=_sampler_overrides(args),
             limit=args.limit, seed=args.seed, batch_size=args.batch_size, device=args.device,
             progress=not args.no_progress,
-            allow_other_dataset=args.allow_other_dataset, resume=args.progress_file,
+            allow_other_dataset=args.allow_other_dataset, resume=args.progress_file, val_by=args.val_by,
         )
     else:
         if not args.method or not args.dataset:
@@ -313,7 +316,7 @@ def _evaluate_inputs(args: argparse.Namespace) -> list:
         if dataset is None:
             data = read_model_checkpoint(path)[1]["config"].get("data")
             dataset = data.get("dataset") if isinstance(data, dict) else None
-    return files + (dataset_files(dataset) if dataset else [])
+    return files + (dataset_files(dataset, args.data_dir) if dataset else [])
 
 
 def _evaluate_baseline(args: argparse.Namespace):
@@ -338,7 +341,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
                        reconstruct: bool = False, k: int = 20, samples: int | None = None, select: str | None = None,
                        steps: int | None = None, sampler: dict | None = None, limit: int | None = None, seed: int = 0, batch_size: int | None = None,
                        device: str = "cpu", progress: bool = True,
-                       allow_other_dataset: bool = False, resume: str | None = None):
+                       allow_other_dataset: bool = False, resume: str | None = None, val_by: str = "scene"):
     """``lrvq evaluate --checkpoint`` (and the end of ``lrvq fit``): a stage-1 checkpoint (or
     ``reconstruct``) gives the reconstruction report; a stage-2 one the forecasting table with
     the prior's code accuracy and the VQ-VAE's reconstruction on the same scenes (a list of
@@ -353,7 +356,7 @@ def checkpoint_results(checkpoint: str, *, dataset: str | None = None, split: st
     _, meta = read_model_checkpoint(path)
     _say(f"reading the {split} split of {dataset or meta['config']['data']['dataset']}", progress)
     dataset, scenes = load_split(meta, dataset, split, data_dir, val_fraction, split_seed, limit,
-                                 allow_other_dataset, checkpoint)
+                                 allow_other_dataset, checkpoint, val_by)
     if meta.get("stage") == "vqvae" or reconstruct:
         return lrvq.Results.from_dict(reconstruction_report(path, meta, scenes, dataset, checkpoint, device,
                                                             progress=progress))
@@ -398,8 +401,8 @@ def _build_data(p: argparse.ArgumentParser) -> None:
                       help="split to describe (default: all = train, val, test)")
     info.add_argument("--data-dir", default=None,
                       help=DATA_DIR_HELP)
-    info.add_argument("--val-fraction", type=float, default=0.1)
-    info.add_argument("--split-seed", type=int, default=0)
+    info.add_argument("--val-fraction", type=_fraction, default=0.1)
+    info.add_argument("--split-seed", type=_seed, default=0)
     info.add_argument("--val-by", default="scene", choices=("scene", "video"))
     info.add_argument("--hold-out", default="", choices=("", *HOLD_OUT_LOCATIONS),
                       help="ETH/UCY: leave this training location out of train and val; test is then its recordings")
@@ -505,8 +508,9 @@ def _fit_val(cfg):
     return load_dataset(d.dataset, "fit", **kw), load_dataset(d.dataset, "val", **kw)
 
 
-def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
-    """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked."""
+def _run_stage(stage, fit, val, out, resume: bool, progress: bool, force: bool = False) -> dict:
+    """Train a stage into ``out``; a finished run is kept, an unfinished one resumed if asked
+    (``force``: with changed epochs or evaluation settings)."""
     from pathlib import Path
 
     from lrvq.training.loop import data_fingerprint, resume_state, train
@@ -515,13 +519,13 @@ def _run_stage(stage, fit, val, out, resume: bool, progress: bool) -> dict:
     last = Path(out) / "last.safetensors"
     if last.exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    state = resume_state(stage, out, data_fingerprint(fit, val)) if resume else None  # refuses another config or data
+    state = resume_state(stage, out, data_fingerprint(fit, val), force) if resume else None  # refuses another config or data
     if state is not None:
         if state["epoch"] >= settings.epochs:
             print(f"{stage.name}: {out} already finished {state['epoch']} epochs; kept")
             return {"best_path": str(Path(out) / "best.safetensors"), "best": state["best"], "seconds": 0.0}
     print(f"{stage.name}: {len(fit)} fit scenes ({fit.num_agents} agents), {len(val)} val scenes -> {out}")
-    summary = train(stage, settings, fit, val, out, resume=resume, progress_bar=progress)
+    summary = train(stage, settings, fit, val, out, resume=resume, progress_bar=progress, force=force)
     print(f"{stage.name}: best val {stage.select_key} {summary['best']:.4f} at epoch {summary['best_epoch']} "
           f"({summary['seconds']:.0f} s) -> {summary['best_path']}")
     return summary
@@ -535,6 +539,9 @@ def _build_train(p: argparse.ArgumentParser) -> None:
                                    "reducer on (stage reducer); its data settings are used")
     p.add_argument("--out", help="run folder (default: <train.out_dir>/<stage>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--force", action="store_true",
+                   help="with --resume: continue with changed epochs, validation interval or evaluation settings "
+                        "(train a finished run longer); without it such a change is an error naming the keys")
     p.add_argument("--init", metavar="CKPT",
                    help="start from the weights of a trained checkpoint or shipped model (stage vqvae: its VQ-VAE; "
                         "stage prior: its prior network) with a fresh optimiser and schedule: fine-tune on your "
@@ -556,7 +563,13 @@ def _run_train(args: argparse.Namespace) -> int:
     if args.stage == "reducer":
         if not args.model:
             raise UsageError("train reducer needs --model CKPT (a trained forecaster or shipped name)")
-        _run_reducer(cfg, args.model, out, args.resume, not args.no_progress)
+        ignored = [o for o in args.overrides if o.split("=", 1)[0].strip() not in REDUCER_KEYS
+                   and not o.strip().startswith("reducer.")]
+        if ignored:
+            raise UsageError(f"train reducer takes its data, model and prior settings from the forecaster (--model), "
+                             f"so {', '.join(ignored)} would be ignored; leave them out (it uses reducer.* and "
+                             f"{', '.join(sorted(REDUCER_KEYS))})")
+        _run_reducer(cfg, args.model, out, args.resume, not args.no_progress, args.force)
         return 0
     info = dataset_info(cfg.data.dataset)
     # the stage is built (and a prior's VQ-VAE checked against the dataset) before the data
@@ -573,8 +586,12 @@ def _run_train(args: argparse.Namespace) -> int:
             raise UsageError("train prior needs --vqvae CKPT (a stage-1 checkpoint)")
         stage = PriorStage(cfg, info, resolve_checkpoint(args.vqvae), init=args.init)
     fit, val = _fit_val(cfg)
-    _run_stage(stage, fit, val, out, args.resume, not args.no_progress)
+    _run_stage(stage, fit, val, out, args.resume, not args.no_progress, args.force)
     return 0
+
+
+# the settings `train reducer` takes from its own config (besides reducer.*); the rest are the forecaster's
+REDUCER_KEYS = frozenset({"train.seed", "train.threads", "train.device", "train.out_dir", "data.data_dir"})
 
 
 def _has_reducer_section(args: argparse.Namespace) -> bool:
@@ -586,24 +603,28 @@ def _has_reducer_section(args: argparse.Namespace) -> bool:
         return True
     if not args.config:
         return False
-    from pathlib import Path
+    from lrvq.config import config_path
 
-    data = yaml.safe_load(Path(args.config).read_text())
+    data = yaml.safe_load(config_path(args.config).read_text())
     return isinstance(data, dict) and "reducer" in data
 
 
-def _run_reducer(cfg, model: str, out, resume: bool, progress: bool) -> dict:
-    """Stage 3 on ``model``: draw (or reuse) its guesses in ``out/guesses``, then train."""
-    from lrvq.training.reducer_stage import ReducerStage
-
+def _run_reducer(cfg, model: str, out, resume: bool, progress: bool, force: bool = False) -> dict:
+    """Stage 3 on ``model``: draw (or reuse) its guesses in ``out/guesses``, then train. A resumed
+    run's config is checked before any guess is drawn, so a refused resume leaves its cache as it was."""
     from pathlib import Path
+
+    from lrvq.training.loop import resume_state
+    from lrvq.training.reducer_stage import ReducerStage
 
     if (Path(out) / "last.safetensors").exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
     stage = ReducerStage(cfg, model)
+    if resume:
+        resume_state(stage, out, None, force)  # the config now; the data's fingerprint once the guesses are drawn
     fit, val = stage.datasets()
     fit, val = stage.prepare(fit, val, out)
-    return _run_stage(stage, fit, val, out, resume, progress)
+    return _run_stage(stage, fit, val, out, resume, progress, force)
 
 
 @command("fit", "stage 1, stage 2 (and the reducer) and the test evaluation in one go; rerun to resume")
@@ -614,6 +635,9 @@ def _build_fit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-test", action="store_true",
                    help="train both stages and stop: no test evaluation (study runs chosen on validation; "
                         "a whole test split can take hours)")
+    p.add_argument("--force", action="store_true",
+                   help="a rerun may continue its stages with changed epochs, validation interval or evaluation "
+                        "settings; without it such a change is an error naming the keys")
     _add_config_arguments(p)
     p.set_defaults(func=_run_fit)
 
@@ -621,16 +645,15 @@ def _build_fit(p: argparse.ArgumentParser) -> None:
 def _run_fit(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from lrvq.data import dataset_info
-    from lrvq.files import lock_run_folder
-
-    from lrvq.data import dataset_files
-    from lrvq.files import check_output
+    from lrvq.config import config_path
+    from lrvq.data import dataset_files, dataset_info
+    from lrvq.files import check_output, lock_run_folder
 
     cfg = _config(args)
     out = Path(args.out or cfg.train.out_dir)
     if not args.no_test:
-        check_output(out / "results.json", dataset_files(cfg.data.dataset) + ([args.config] if args.config else []))
+        config = [config_path(args.config)] if args.config else []
+        check_output(out / "results.json", dataset_files(cfg.data.dataset, cfg.data.data_dir) + config)
     fit, val = _fit_val(cfg)
     info = dataset_info(cfg.data.dataset)
     progress = not args.no_progress
@@ -642,12 +665,12 @@ def _fit_locked(args, cfg, out, fit, val, info, progress) -> int:
     from lrvq.training.prior_stage import PriorStage
     from lrvq.training.vqvae_stage import VQVAEStage
 
-    s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress)
-    s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress)
+    s1 = _run_stage(VQVAEStage(cfg, info), fit, val, out / "vqvae", True, progress, args.force)
+    s2 = _run_stage(PriorStage(cfg, info, s1["best_path"]), fit, val, out / "prior", True, progress, args.force)
     p = cfg.prior
     final, select = s2["best_path"], p.select
     if _has_reducer_section(args):  # stage 3: the learned reducer, scored beside the config's selections
-        final = _run_reducer(cfg, s2["best_path"], out / "reducer", True, progress)["best_path"]
+        final = _run_reducer(cfg, s2["best_path"], out / "reducer", True, progress, args.force)["best_path"]
         learned = ["learned"] + (["learned-scene"] if cfg.reducer.scene else [])
         if select != "none":
             select = ",".join(dict.fromkeys(select.split(",") + learned))
@@ -690,8 +713,10 @@ def _build_predict(p: argparse.ArgumentParser) -> None:
     _add_sampler_flags(p)
     p.add_argument("--frame-step", type=_positive_int, default=None,
                    help="frames between two steps (default: the smallest gap within a track)")
+    p.add_argument("--unit", default="m", help="the CSV's unit, which should be the model's (default: m; px for SDD's "
+                                               "pixel tracks, as the bundled example:sdd_nexus_3)")
     p.add_argument("--all-windows", action="store_true", help="forecast from every window, not only each scene's latest")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_predict)
 
@@ -722,7 +747,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     samples, select = forecaster.sampler_defaults(args.samples, args.select, args.k)
     table = forecast_csv(model, args.input, args.output, args.k, samples, select, args.steps,
                          args.seed, args.all_windows, args.frame_step, progress=not args.no_progress,
-                         inputs=inputs, unit=forecaster.unit)
+                         inputs=inputs, unit=forecaster.unit, csv_unit=args.unit)
     agents = table.groupby(["scene", "agent_id", "obs_end_frame"]).ngroups
     skipped = len(table.attrs.get("skipped", ()))
     print(f"{len(table)} rows ({agents} agent-windows x {args.k} samples x {model.vqvae.future_len} steps) -> {args.output}"
@@ -747,7 +772,7 @@ def _build_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--select", default=None, type=_select, help="N -> K (default: the model's)")
     p.add_argument("--steps", type=_positive_int, default=None)
     _add_sampler_flags(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--agent", type=int, default=None, metavar="ID",
                    help="zoom on one agent of the scene (its number on the plot, 0..A-1)")
     p.add_argument("--modes", action="store_true",
@@ -791,13 +816,20 @@ def _run_plot(args: argparse.Namespace) -> int:
         args.output = str(out if out.suffix else out.with_name(out.name + ".gif"))
     else:
         args.output = str(plots.png_path(args.output))
+    twice = sorted({i for i in args.scene if args.scene.count(i) > 1})
+    if twice:
+        raise UsageError(f"--scene names scene {twice[0]} more than once; give each scene once")
     specs = [_log_spec(item) for item in args.log or []]
-    inputs = [log for _, log in specs] + (dataset_files(args.dataset) if args.dataset else [])
+    inputs = [log for _, log in specs] + (dataset_files(args.dataset, args.data_dir) if args.dataset else [])
     if args.checkpoint:
         from lrvq.checkpoints import checkpoint_files, resolve_checkpoint
 
         inputs += checkpoint_files(resolve_checkpoint(args.checkpoint))
     check_output(args.output, inputs=inputs)
+    formats = plots.image_formats()
+    if Path(args.output).suffix.lower().lstrip(".") not in formats:
+        raise UsageError(f"plot writes an image: give an output ending in .png (or "
+                         f"{', '.join('.' + f for f in sorted(formats) if f != 'png')}), not {Path(args.output).name}")
     if specs:
         labels = [label for label, _ in specs]
         twice = sorted({label for label in labels if labels.count(label) > 1})
@@ -821,8 +853,8 @@ def _run_plot(args: argparse.Namespace) -> int:
         raise UsageError(f"--modes draws joint scene forecasts: --select {args.select} is not scene-coherent "
                          "(use kmeans-scene, learned-scene, medoid-scene, uniform or none)")
     _say(f"reading the {args.split} split", True)
-    dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir,
-                                 args.val_fraction, args.split_seed, None, args.allow_other_dataset, args.checkpoint)
+    dataset, scenes = load_split(forecaster.meta, args.dataset, args.split, args.data_dir, args.val_fraction,
+                                 args.split_seed, None, args.allow_other_dataset, args.checkpoint, args.val_by)
     bad = [i for i in args.scene if not 0 <= i < len(scenes)]
     if bad:
         raise UsageError(f"scene index {bad[0]} is outside 0..{len(scenes) - 1} of {dataset}/{scenes.split}")

@@ -372,6 +372,14 @@ def _at_least(low: float) -> tuple:
     return (lambda v: v >= low, f">= {low:g}")
 
 
+def _between(low: float, high: float) -> tuple:
+    """A size-like option: at least ``low`` and at most ``high``, so that no config (a file, an
+    override, a checkpoint's metadata) can make lrvq allocate without bound."""
+    return (lambda v: low <= v <= high, f">= {low:g} and <= {high:g}")
+
+
+_WIDTH = _between(1, 4096)  # d_model, mlp_dim: the shipped models use 64-256
+_DEPTH = _between(1, 64)  # layers, heads
 _POSITIVE = (lambda v: v > 0, "> 0")
 _FRACTION = (lambda v: 0 <= v < 1, "in [0, 1)")
 _LR = (lambda v: 0 < v <= 1, "in (0, 1] (an AdamW learning rate above 1 diverges)")
@@ -402,40 +410,40 @@ RANGES: dict[str, tuple] = {
     "data.split_seed": _SEED, "data.val_by": _one_of("scene", "video"),
     "data.hold_out": _one_of("", *HOLD_OUT_LOCATIONS),
     "data.dataset": (lambda v: bool(v.strip()), "a dataset spec"),
-    "model.d_model": _at_least(1), "model.heads": _at_least(1), "model.mlp_dim": _at_least(1),
-    "model.dropout": _FRACTION, "model.layers": _at_least(1),
+    "model.d_model": _WIDTH, "model.heads": _DEPTH, "model.mlp_dim": _WIDTH,
+    "model.dropout": _FRACTION, "model.layers": _DEPTH,
     "model.codebook": _one_of("static", "full_rank", "low_rank"),
-    "model.codebook_size": _at_least(2), "model.code_dim": _at_least(1), "model.rank": _at_least(1),
+    "model.codebook_size": _between(2, 65536), "model.code_dim": _WIDTH, "model.rank": _WIDTH,
     "model.beta": _at_least(0), "model.scale": _POSITIVE, "model.speed_frame": _at_least(0),
     "model.lambda_ramp": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "model.lambda_hold": (lambda v: 0 <= v <= 1, "in [0, 1]"), "model.vq_warmup": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "model.recon_loss": _one_of("mse", "l2"), "model.codebook_init": _one_of("random", "kmeans"),
     "train.schedule": _one_of("multistep", "cosine"), "train.warmup": _FRACTION,
     "train.min_lr": (lambda v: 0 <= v <= 1, "in [0, 1]"), "train.ema": _FRACTION,
-    "train.epochs": _at_least(1), "train.batch_size": _at_least(1), "train.lr": _LR,
+    "train.epochs": _between(1, 10**6), "train.batch_size": _between(1, 10**6), "train.lr": _LR,
     "train.betas": _FRACTION, "train.weight_decay": _at_least(0),
     "train.lr_milestones": (lambda v: 0 <= v <= 1, "fractions in [0, 1]"), "train.lr_gamma": _POSITIVE,
-    "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.scale_range": _POSITIVE, "train.val_every": _at_least(1),
-    "train.seed": _SEED, "train.threads": _at_least(1), "train.grad_clip": _at_least(0),
+    "train.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "train.scale_range": _POSITIVE, "train.val_every": _between(1, 10**6),
+    "train.seed": _SEED, "train.threads": _between(1, 1024), "train.grad_clip": _at_least(0),
     "train.device": (lambda v: v == "cpu" or v == "mps" or v == "cuda" or
                      (v.startswith("cuda:") and v[5:].isdigit()), "cpu, cuda, cuda:N or mps"),
     "train.out_dir": (lambda v: bool(v.strip()), "a folder path"),
     "prior.steps": (lambda v: 1 <= v <= 10000, "in [1, 10000]"), "prior.schedule": _one_of("linear", "cosine"),
-    "prior.aux_weight": _at_least(0), "prior.context_dropout": _FRACTION, "prior.d_model": _at_least(1), "prior.heads": _at_least(1),
-    "prior.mlp_dim": _at_least(1), "prior.layers": _at_least(1), "prior.dropout": _FRACTION,
-    "prior.epochs": _at_least(1), "prior.batch_size": _at_least(1), "prior.lr": _LR,
-    "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.scale_range": _POSITIVE, "prior.val_every": _at_least(1),
-    "prior.samples": _at_least(1), "prior.k": _at_least(1), "prior.select": _SELECTS,
-    "prior.sample_steps": _at_least(1), "prior.lr_schedule": _one_of("multistep", "cosine"),
+    "prior.aux_weight": _at_least(0), "prior.context_dropout": _FRACTION, "prior.d_model": _WIDTH, "prior.heads": _DEPTH,
+    "prior.mlp_dim": _WIDTH, "prior.layers": _DEPTH, "prior.dropout": _FRACTION,
+    "prior.epochs": _between(1, 10**6), "prior.batch_size": _between(1, 10**6), "prior.lr": _LR,
+    "prior.rotation_deg": (lambda v: 0 <= v <= 360, "in [0, 360]"), "prior.scale_range": _POSITIVE, "prior.val_every": _between(1, 10**6),
+    "prior.samples": _between(1, 10000), "prior.k": _between(1, 1000), "prior.select": _SELECTS,
+    "prior.sample_steps": _between(1, 10000), "prior.lr_schedule": _one_of("multistep", "cosine"),
     "prior.warmup": _FRACTION, "prior.ema": _FRACTION,
-    "reducer.design": _one_of("refine", "attend", "context"), "reducer.k": _at_least(1),
-    "reducer.samples": _at_least(1), "reducer.min_samples": _at_least(1), "reducer.d_model": _at_least(1),
-    "reducer.heads": _at_least(1), "reducer.mlp_dim": _at_least(1), "reducer.layers": _at_least(1),
-    "reducer.epochs": _at_least(1), "reducer.batch_size": _at_least(1), "reducer.lr": _POSITIVE,
+    "reducer.design": _one_of("refine", "attend", "context"), "reducer.k": _between(1, 1000),
+    "reducer.samples": _between(1, 10000), "reducer.min_samples": _between(1, 10000), "reducer.d_model": _WIDTH,
+    "reducer.heads": _DEPTH, "reducer.mlp_dim": _WIDTH, "reducer.layers": _DEPTH,
+    "reducer.epochs": _between(1, 10**6), "reducer.batch_size": _between(1, 10**6), "reducer.lr": _POSITIVE,
     "reducer.weight_decay": _at_least(0), "reducer.relax": _FRACTION, "reducer.fde_weight": _at_least(0),
-    "reducer.scene_weight": _at_least(0), "reducer.max_fit_agents": _at_least(1),
-    "reducer.max_val_agents": _at_least(1), "reducer.val_every": _at_least(1), "reducer.fit_temperature": _at_least(0),
-    "reducer.sample_steps": _at_least(0),
+    "reducer.scene_weight": _at_least(0), "reducer.max_fit_agents": _between(1, 10**8),
+    "reducer.max_val_agents": _between(1, 10**8), "reducer.val_every": _between(1, 10**6), "reducer.fit_temperature": _at_least(0),
+    "reducer.sample_steps": _between(0, 10000),
 }
 
 

@@ -29,6 +29,7 @@ import contextlib
 import errno
 import fcntl
 import json
+import math
 import os
 import re
 import stat
@@ -94,8 +95,16 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
         shown = f"{given}" + (f" (a link to {real})" if real != given.absolute() else "")
         raise OutputError(f"{what} {shown} is {_kind(st.st_mode)}; give a file path (nothing was written)")
     for source in inputs:
-        if source is not None and same_file(source, real):
-            raise OutputError(f"{what} {given} is the same file as the input {source}; choose another output path")
+        if source is None:
+            continue
+        if os.path.isdir(source):  # a data or cache folder: nothing may be written inside it
+            folder = os.path.realpath(source)
+            if str(real).startswith(folder.rstrip(os.sep) + os.sep):
+                raise OutputError(f"{what} {given} lies inside {source}, a data or cache folder this command reads; "
+                                  f"choose another output path (nothing was written)")
+        elif same_file(source, real):
+            raise OutputError(f"{what} {given} would replace {source}, a file this command reads (nothing was "
+                              f"written); choose another output path")
     parent = real.parent
     while not parent.exists():  # the first existing ancestor decides whether we may create it
         parent = parent.parent
@@ -189,8 +198,31 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def finite_json(obj: Any, indent: int | None = 2) -> str:
+    """The one JSON text lrvq writes: standard JSON, never a ``NaN`` or ``Infinity`` token. A
+    non-finite float becomes ``null``, and a dict at the top says where and why under
+    ``"non_finite"`` (the keys' paths), so a reader never mistakes it for a measured value."""
+    replaced: list[str] = []
+
+    def clean(value, where: str):
+        if isinstance(value, float) and not math.isfinite(value):
+            replaced.append(where or "(value)")
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v, f"{where}.{k}" if where else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return value
+
+    out = clean(obj, "")
+    if replaced and isinstance(out, dict):
+        out["non_finite"] = {"keys": replaced, "reason": "not a finite number (no data, or a diverged value): "
+                                                        "written as null"}
+    return json.dumps(out, indent=indent, allow_nan=False)
+
+
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    return atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n"))
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(finite_json(obj) + "\n"))
 
 
 def read_json_file(path: str | Path, what: str = "JSON file") -> Any:

@@ -101,3 +101,30 @@ def test_val_by_video_is_refused_where_scenes_have_no_video(tmp_path):
     assert len(load_dataset("nba-cle", "fit", data_dir=tmp_path, val_fraction=0.25)) == 3  # by scene still works
     with pytest.raises(DataError, match="unknown val_by"):
         load_dataset("sdd", "val", data_dir=tmp_path, val_by="game")
+
+
+def test_subset_takes_scene_indices_and_slices_and_refuses_the_rest(write_sdd, tmp_path):
+    """Round three: the API's checks match the CLI's; never a torch message, never a coercion."""
+    import torch
+
+    write_sdd(tmp_path, "test", n_scenes=6)
+    s = load_dataset("sdd", "test", data_dir=tmp_path)
+    assert len(s.subset([0, 2])) == 2 and len(s.subset(range(3))) == 3 and len(s.subset(np.array([5]))) == 1
+    assert len(s.subset(slice(0, 3))) == 3 and len(s.subset(slice(None, None, -2))) == 3
+    assert len(s.subset(torch.tensor([1, 4]))) == 2
+    for bad, message in (("01", "not str"), (3, "not int"), ([0.0, 1.0], "float64 values"), ([True, False], "bools"),
+                         ([-1], "index -1 is out of range"), ([6], "index 6 is out of range: this set has 6 scenes"),
+                         ([], "subset of no scenes"), (torch.tensor([0], device="meta"), "not a tensor on meta"),
+                         ([[0, 1]], "shape")):
+        with pytest.raises(ValueError, match=message):
+            s.subset(bad)
+
+
+def test_evaluating_no_scenes_is_an_error(write_sdd, tmp_path):
+    import lrvq
+
+    write_sdd(tmp_path, "train", n_scenes=6)
+    empty = load_dataset("sdd", "val", data_dir=tmp_path, val_fraction=0.0)
+    assert len(empty) == 0
+    with pytest.raises(ValueError, match="nothing to evaluate: the val split of sdd has no scenes"):
+        lrvq.evaluate("cv", empty)

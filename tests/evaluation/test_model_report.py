@@ -1,5 +1,6 @@
 """evaluation/model_report.py: a checkpoint's split is cut the way the checkpoint was trained."""
 
+from lrvq import data as lrvq_data
 from lrvq.evaluation.model_report import load_split
 from tests.data.test_ethucy import write_tracks
 
@@ -19,3 +20,21 @@ def test_a_cross_validation_checkpoint_is_scored_on_its_held_out_location(tmp_pa
     assert len(other) == 2
     meta["config"]["data"]["hold_out"] = ""
     assert len(load_split(meta, data_dir=str(tmp_path))[1]) == 1  # the folder's own test/
+
+
+def test_on_another_dataset_the_callers_split_settings_apply(tmp_path, monkeypatch):
+    """Round three: a model carved by video (SDD) evaluated on a CSV with --val-by scene is not a
+    dead end: the checkpoint's own val_by applies on its own dataset only."""
+    seen = {}
+    monkeypatch.setattr(lrvq_data, "load_dataset", lambda spec, split, **kw: seen.update(kw) or _FakeSet())
+    meta = {"config": {"data": {"dataset": "sdd", "val_by": "video", "val_fraction": 0.2, "split_seed": 3}},
+            "info": {"name": "sdd", "unit": "px"}}
+    load_split(meta, dataset="sdd", split="val")
+    assert (seen["val_by"], seen["val_fraction"], seen["split_seed"]) == ("video", 0.2, 3)
+    load_split(meta, dataset="csv:x.csv", split="val", allow_other_dataset=True, val_by="scene", val_fraction=0.5)
+    assert (seen["val_by"], seen["val_fraction"], seen["split_seed"]) == ("scene", 0.5, 0)
+
+
+class _FakeSet:
+    def __len__(self):
+        return 0

@@ -67,7 +67,7 @@ def test_a_resume_with_more_epochs_keeps_the_ramps_where_the_run_had_brought_the
     train(first, first.settings(), fit, val, tmp_path, progress_bar=False)
     longer = VQVAEStage(tiny_config("train.epochs=8", *ramps), INFO)
     assert longer.lambda_at(0.25) == pytest.approx(0.5)  # the schedule itself, before the resume
-    train(longer, longer.settings(), fit, val, tmp_path, resume=True, progress_bar=False)
+    train(longer, longer.settings(), fit, val, tmp_path, resume=True, progress_bar=False, force=True)
     rows = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == list(range(1, 9))
     assert rows[1]["train_lambda_xi"] == 1.0 and all(r["train_lambda_xi"] == 1.0 for r in rows[2:])

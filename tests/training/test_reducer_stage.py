@@ -162,3 +162,31 @@ def test_a_reducer_run_loads_with_the_sampler_its_guesses_were_drawn_with(foreca
     assert fc.model.sample_steps == 3 and fc.model.speed_cap is None
     assert fc.model.sample_temperature == meta["sampling"]["temperature"]
     assert lrvq.load(summary["best_path"], temperature=0.5).model.sample_temperature == 0.5
+
+
+def test_a_damaged_guess_cache_is_drawn_again_with_a_notice(forecaster, data, tmp_path):
+    """Round three: the guess cache checks itself; a truncated or NaN chunk, or garbage in key.json,
+    is named in one notice and drawn again (the same guesses: they are seeded), never a traceback
+    or a "training diverged"."""
+    import warnings
+
+    from safetensors.torch import load_file, save_file
+
+    out = tmp_path / "r"
+    stage = ReducerStage(tiny_config(*SMALL, "reducer.epochs=1"), forecaster)
+    stage.prepare(*data, out)
+    chunk = next((out / "guesses" / "fit").glob("0*.safetensors"))
+    good = load_file(str(chunk))["guesses"].clone()  # not a view of the file, which is damaged below
+    damages = {
+        "truncated": lambda: chunk.write_bytes(chunk.read_bytes()[:100]),
+        "nan": lambda: save_file({"guesses": torch.full_like(good, float("nan"))}, str(chunk)),
+        "key": lambda: (out / "guesses" / "fit" / "key.json").write_bytes(b"\xff\xfe garbage"),
+    }
+    for name, damage in damages.items():
+        damage()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ReducerStage(tiny_config(*SMALL, "reducer.epochs=1"), forecaster).prepare(*data, out)
+        notices = [str(w.message) for w in caught if "guess cache" in str(w.message)]
+        assert len(notices) == 1 and ("key.json" in notices[0] if name == "key" else chunk.name in notices[0]), notices
+        assert torch.equal(load_file(str(chunk))["guesses"], good), name

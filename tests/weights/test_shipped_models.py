@@ -163,7 +163,7 @@ def test_several_selections_record_the_time_weight_on_per_agent_kmeans_only(tmp_
     import shutil
 
     import lrvq
-    from lrvq import checkpoints as weights, resources
+    from lrvq import resources
     from tests import synthetic
 
     shutil.copy(resolve_checkpoint("ethucy-eth"), tmp_path / "a.safetensors")  # 8 past, 12 future steps
@@ -198,7 +198,7 @@ def test_a_shipped_reducer_is_the_default_only_where_its_validation_entry_says_s
     import shutil
 
     import lrvq
-    from lrvq import checkpoints as weights, resources
+    from lrvq import resources
 
     source = resolve_checkpoint("nfl")
     for stem in ("a", "b"):

@@ -119,10 +119,15 @@ class SceneSet:
         return self.scenes.num_agents
 
     def subset(self, index, split: str | None = None) -> "SceneSet":
-        """The scenes at ``index`` (any integer sequence: an array, a list, ``range(10)``)."""
-        if not isinstance(index, torch.Tensor):
-            index = np.asarray(index, dtype=np.int64)
-        return SceneSet(self.scenes.select(index), split or self.split)
+        """The scenes at ``index``: a slice, or a non-empty sequence of scene indices (a list,
+        ``range(10)``, an integer NumPy array or CPU tensor), each in ``0 .. len(self) - 1``.
+        Anything else (text, floats, bools, negative or too large indices, an empty selection, a
+        tensor on another device) is a ValueError saying what was given."""
+        return self._take(scene_indices(index, len(self)), split)
+
+    def _take(self, index: np.ndarray, split: str | None = None) -> "SceneSet":
+        """The scenes at checked ``index`` (may be empty: a carved split with no scenes)."""
+        return SceneSet(self.scenes.select(torch.from_numpy(np.ascontiguousarray(index))), split or self.split)
 
     def batches(
         self,
@@ -143,11 +148,33 @@ class SceneSet:
             yield self.scenes.select(idx[start : start + batch_size])
 
 
+def scene_indices(index, n: int) -> np.ndarray:
+    """``index`` (see :meth:`SceneSet.subset`) as int64 scene indices of a set of ``n`` scenes."""
+    if isinstance(index, slice):
+        return np.arange(n)[index]
+    if isinstance(index, (str, bytes)) or np.isscalar(index):
+        raise ValueError(f"subset takes a sequence of scene indices or a slice, not {type(index).__name__} {index!r}")
+    if isinstance(index, torch.Tensor):
+        if index.device.type != "cpu":
+            raise ValueError(f"subset takes indices on the CPU, not a tensor on {index.device}")
+        index = index.numpy()
+    values = np.asarray(index)
+    if values.size == 0:
+        raise ValueError("subset of no scenes: give at least one scene index")
+    if values.ndim != 1 or values.dtype.kind not in "iu":
+        kind = "bools" if values.dtype.kind == "b" else f"{values.dtype} values" if values.ndim == 1 else f"shape {values.shape}"
+        raise ValueError(f"subset takes a flat sequence of whole scene indices, not {kind}")
+    bad = (values < 0) | (values >= n)
+    if bad.any():
+        raise ValueError(f"scene index {int(values[bad][0])} is out of range: this set has {n} scenes (0 .. {n - 1})")
+    return values.astype(np.int64)
+
+
 def limit_scenes(sceneset: SceneSet, limit: int | None) -> SceneSet:
     """The first ``limit`` scenes of a split (all without a limit)."""
     if limit is None or limit >= len(sceneset):
         return sceneset
-    return sceneset.subset(np.arange(limit))
+    return sceneset._take(np.arange(limit))
 
 
 def pack_scenes(

@@ -21,7 +21,8 @@ from . import ethucy, sdd, sports, tracks_csv
 from .batch import DatasetInfo, SceneSet, pack_scenes
 from .cache import cached_arrays
 from .paths import DataError
-from .sources import Source, data_source
+from .paths import cache_dir
+from .sources import Source, catalog_entry, data_source
 from .splits import carve_val, carve_val_by_group, check_split, check_val_by
 
 KNOWN_SPECS = (
@@ -92,11 +93,20 @@ def dataset_info(spec: str, **reader_options: Any) -> DatasetInfo:
     return _INFO[kind]
 
 
-def dataset_files(spec: str) -> list[Path]:
-    """The user files a dataset spec reads (``csv:<path>``: that CSV; none for the shipped sets),
-    which no output of a command reading it may replace."""
+def dataset_files(spec: str, data_dir: str | None = None) -> list[Path]:
+    """What a dataset spec reads, which no output of a command reading it may replace or land in:
+    ``csv:<path>``: that CSV; a named dataset: its folder where it is read from now (``DIR/sdd``,
+    ``DIR/ethucy``, ... of the data folder, or the package's embedded data); and the cache folder."""
     kind, _, arg = str(spec).partition(":")
-    return [Path(arg).expanduser()] if kind.strip().lower() == "csv" and arg else []
+    kind = kind.strip().lower()
+    if kind == "csv" and arg:
+        return [Path(arg).expanduser(), cache_dir()]
+    try:
+        where = data_source(kind, data_dir)
+    except (DataError, KeyError):  # not found (its reader says so) or not a dataset name
+        return [cache_dir()]
+    folder = where.root if where.kind == "embedded" else where.root / catalog_entry(kind).folder
+    return [folder, cache_dir()]
 
 
 def _sports_file(kind: str, source: str) -> str:
@@ -203,7 +213,7 @@ def load_dataset(
             fit, val = carve_val_by_group(arrays["video"], val_fraction, split_seed)
         else:
             fit, val = carve_val(len(scenes), val_fraction, split_seed)
-        scenes = scenes.subset(fit if split == "fit" else val, split)
+        scenes = scenes._take(np.asarray(fit if split == "fit" else val, np.int64), split)  # may be empty
     return scenes
 
 

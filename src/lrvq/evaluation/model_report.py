@@ -33,20 +33,24 @@ def load_split(
     limit: int | None = None,
     allow_other_dataset: bool = False,
     source: str = "checkpoint",
+    val_by: str = "scene",
 ) -> tuple[str, SceneSet]:
-    """``(spec, scenes)``: a split of ``dataset`` (default: the checkpoint's own dataset), cut
-    with the checkpoint's validation fraction, seed, ``val_by`` and (on its own dataset) ``hold_out``
-    when it records them, so a cross-validation model's "test" is its held-out location. A dataset of
-    another family or unit than the checkpoint's is refused unless ``allow_other_dataset``
-    (see :func:`lrvq.checkpoints.check_dataset`)."""
+    """``(spec, scenes)``: a split of ``dataset`` (default: the checkpoint's own dataset). On its own
+    dataset the split is cut with the checkpoint's validation fraction, seed, ``val_by`` and
+    ``hold_out`` where it records them, so a cross-validation model's "test" is its held-out
+    location; on another dataset with the caller's ``val_fraction``, ``split_seed`` and ``val_by``
+    (a CSV has no videos to carve by, whatever the model was trained with). A dataset of another
+    family or unit than the checkpoint's is refused unless ``allow_other_dataset`` (see
+    :func:`lrvq.checkpoints.check_dataset`)."""
     data = meta["config"]["data"]
     dataset = dataset or data["dataset"]
     check_dataset(meta, dataset, source, allow=allow_other_dataset)
+    own = dataset == data["dataset"]
     scenes = lrvq_data.load_dataset(dataset, split, data_dir=data_dir,
-                          val_fraction=data.get("val_fraction", val_fraction),
-                          split_seed=data.get("split_seed", split_seed),
-                          val_by=data.get("val_by", "scene"),
-                          **({"hold_out": data["hold_out"]} if data.get("hold_out") and dataset == data["dataset"] else {}))
+                          val_fraction=data.get("val_fraction", val_fraction) if own else val_fraction,
+                          split_seed=data.get("split_seed", split_seed) if own else split_seed,
+                          val_by=data.get("val_by", "scene") if own else val_by,
+                          **({"hold_out": data["hold_out"]} if data.get("hold_out") and own else {}))
     return dataset, limit_scenes(scenes, limit)
 
 

@@ -376,6 +376,14 @@ def png_path(path: str | Path) -> Path:
     return path if path.suffix else path.with_name(path.name + ".png")
 
 
+def image_formats() -> set[str]:
+    """The file suffixes matplotlib can write a figure as (png, pdf, svg, ...)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    return set(FigureCanvasAgg(Figure()).get_supported_filetypes())
+
+
 def save_figure(fig, path: str | Path) -> Path:
     """Write ``fig`` (PNG unless the suffix says otherwise) safely and close it: the written path."""
     return _save(fig, path)

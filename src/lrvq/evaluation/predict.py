@@ -15,7 +15,6 @@ the reason, and ``table.attrs["skipped"]`` lists them.
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -24,6 +23,7 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
+from lrvq import checks
 from lrvq.data import load_tracks_csv
 from lrvq.files import atomic_write, check_output
 from lrvq.rng import SceneRNG
@@ -90,21 +90,22 @@ def forecast_csv(
     progress: bool = True,
     inputs: Sequence[str | Path] = (),
     unit: str | None = None,
+    csv_unit: str = "m",
 ) -> pd.DataFrame:
     """Forecast the tracks of ``input_path`` into ``output_path`` (see the module's text).
     ``inputs``: other files the command reads (its checkpoint), which the output may not replace.
-    ``unit``: the model's unit; a CSV is read as metres, so a model of another unit (SDD's
-    pixels) is warned about."""
+    ``unit``: the model's unit; ``csv_unit`` the CSV's (metres unless said otherwise), and a model
+    of another unit than the CSV's (SDD's pixels on metres) is warned about."""
     inputs = [input_path, *inputs]
     check_output(output_path, inputs=inputs)  # before any work; never overwrite an input
     vq = model.vqvae
     coherent = is_scene_coherent(select)
-    windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step)
+    windows = load_tracks_csv(input_path, past_len=vq.past_len, future_len=0, frame_step=frame_step, unit=csv_unit)
     scenes, meta = windows.scenes, windows.meta
     if unit is not None and unit != scenes.info.unit:
-        warnings.warn(f"{input_path}: tracks CSVs are read as {scenes.info.unit!r}, but this model forecasts "
+        checks.warn(f"{input_path}: the tracks are read as {scenes.info.unit!r} (--unit), but this model forecasts "
                       f"{unit!r} (it was trained on data in {unit}): its forecasts of these tracks are unlikely "
-                      "to mean anything unless the CSV's coordinates are in the model's unit", stacklevel=2)
+                      "to mean anything unless the CSV's coordinates are in the model's unit")
     chosen = np.arange(len(scenes)) if all_windows else latest_windows(meta.scene, meta.start_frame)
     model.check_memory(scenes.scenes.agent_mask[torch.from_numpy(chosen)], k if select == "none" else num_samples)
     # one generator per window, keyed by its scene label and first frame: forecasts do not
@@ -139,6 +140,6 @@ def forecast_csv(
     skipped = skipped_agents(meta, chosen, vq.past_len, all_windows)
     table.attrs["skipped"] = skipped
     if len(skipped):
-        warnings.warn(skipped_message(input_path, skipped), stacklevel=2)
+        checks.warn(skipped_message(input_path, skipped))
     atomic_write(output_path, lambda tmp: table.to_csv(tmp, index=False), inputs=inputs)
     return table

@@ -79,10 +79,11 @@ class EvaluationProgress:
             state = torch.load(self.path, weights_only=True)
         except Exception:  # noqa: BLE001: a torn or foreign file, whatever torch raises (its
             # message may advise weights_only=False, i.e. unpickling: never repeated here)
-            raise ValueError(f"{self.path}: not an lrvq evaluation progress file (it cannot be read as one); "
-                             "delete it to start afresh") from None
+            raise ValueError(f"{self.path}: not an lrvq evaluation progress file (it cannot be read as one), so "
+                             "lrvq did not write it; give --progress-file a path of its own") from None
         if not isinstance(state, dict) or state.get("format") != FORMAT:
-            raise ValueError(f"{self.path}: not an lrvq evaluation progress file ({FORMAT}); delete it to start afresh")
+            raise ValueError(f"{self.path}: not an lrvq evaluation progress file ({FORMAT}), so lrvq did not write it; "
+                             "give --progress-file a path of its own")
         saved = json.loads(state["identity"])
         for key in sorted(set(saved) | set(self.identity)):
             if saved.get(key) != self.identity.get(key):

@@ -15,12 +15,10 @@ how it is scored; this loop does the rest:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import random
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -33,10 +31,11 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DistributedSampler
 from tqdm.auto import tqdm
 
+from lrvq import checks
 from lrvq.config import check_device
 from lrvq.data.augment import bucketed_order, rotate_scenes, scale_scenes
-from lrvq.files import check_run_folder, lock_run_folder
 from lrvq.data.batch import SceneBatch, SceneSet
+from lrvq.files import check_run_folder, finite_json, lock_run_folder
 from lrvq.training.checkpoint import (
     load_model_weights,
     load_optimizer_state,
@@ -157,13 +156,18 @@ SAFE_TO_CHANGE = frozenset({
     "train.out_dir", "data.data_dir", "prior.samples", "prior.k", "prior.select", "prior.sample_steps",
     "reducer.epochs", "reducer.val_every",
 })
+# Of those, where and how fast it runs: free to change. The others (epochs, validation interval,
+# evaluation settings) change what the run does, so a resume with another value needs force=True
+# (``--force``): a changed override is never taken silently.
+RUNTIME = frozenset({"train.threads", "train.device", "train.out_dir", "data.data_dir"})
 # The config sections that decide what a stage trains (stage 1 ignores the prior section).
 STAGE_SECTIONS = {"vqvae": ("data", "model", "train"), "prior": ("data", "model", "train", "prior"),
                   "reducer": ("data", "model", "prior", "reducer")}
 
 
-def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
-    """``key: old -> new`` for every setting that differs from the run being continued."""
+def config_changes(saved_meta: dict[str, Any], stage: Stage, allowed: frozenset = SAFE_TO_CHANGE) -> list[str]:
+    """``key: old -> new`` for every setting outside ``allowed`` that differs from the run being
+    continued (with ``allowed=RUNTIME``, the :data:`SAFE_TO_CHANGE` ones count too)."""
     from lrvq.config import Config
 
     old = Config.from_dict(saved_meta.get("config", {})).to_dict()  # fields added since: defaults
@@ -174,7 +178,7 @@ def config_changes(saved_meta: dict[str, Any], stage: Stage) -> list[str]:
         for key, value in new.get(section, {}).items():
             dotted = f"{section}.{key}"
             before = old.get(section, {}).get(key)
-            if dotted not in SAFE_TO_CHANGE and _plain(before) != _plain(value):
+            if dotted not in allowed and _plain(before) != _plain(value):
                 changes.append(f"{dotted}: {before!r} -> {value!r}")
     if "vqvae" in new_meta and saved_meta.get("vqvae") is not None and not _same_file(saved_meta["vqvae"], new_meta["vqvae"]):
         changes.append(f"--vqvae: {saved_meta['vqvae']} -> {new_meta['vqvae']}")
@@ -222,12 +226,15 @@ def data_changes(saved_meta: dict[str, Any], fingerprint: dict[str, Any] | None)
     return out
 
 
-def resume_state(stage: Stage, out_dir: str | Path, fingerprint: dict[str, Any] | None = None) -> dict[str, Any] | None:
+def resume_state(stage: Stage, out_dir: str | Path, fingerprint: dict[str, Any] | None = None,
+                 force: bool = False) -> dict[str, Any] | None:
     """The training state of the run in ``out_dir`` (None when there is none), after checking
     that it is the same run: a changed model, data or training setting is an error naming the
     keys (only :data:`SAFE_TO_CHANGE` may differ), and so is data whose content changed
     (``fingerprint``: :func:`data_fingerprint` of the splits now), so a resumed or "finished"
-    run never mixes two configs or compares the scores of two datasets."""
+    run never mixes two configs or compares the scores of two datasets. A changed
+    :data:`SAFE_TO_CHANGE` setting (more epochs, say) is an error too unless ``force``; only
+    :data:`RUNTIME` ones (threads, device, folders) change freely."""
     last = Path(out_dir) / "last.safetensors"
     if not last.exists():
         return None
@@ -240,6 +247,11 @@ def resume_state(stage: Stage, out_dir: str | Path, fingerprint: dict[str, Any] 
             f"{out_dir} holds a {stage.name} run with another config or data, so it cannot be resumed or "
             f"reused: {'; '.join(changes)}. Only {', '.join(sorted(SAFE_TO_CHANGE))} may change; "
             "choose another output folder for a new run")
+    changed = config_changes(meta, stage, RUNTIME)
+    if changed and not force:
+        raise ValueError(f"{out_dir}: the run is resumed with other settings than it was started with: "
+                         f"{'; '.join(changed)}. Pass --force (force=True) to continue it with the new ones, "
+                         "or choose another output folder")
     return meta["train_state"]
 
 
@@ -252,11 +264,13 @@ def train(
     resume: bool = False,
     progress_bar: bool = True,
     on_epoch_end: Callable[[int], None] | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Train ``stage.model`` and return a summary (best score, epochs, wall time, paths).
 
     ``on_epoch_end(epoch)`` is called after each epoch's checkpoint is on disk (tests use it
-    to simulate a crash at that point).
+    to simulate a crash at that point). ``force``: a resumed run may continue with changed
+    :data:`SAFE_TO_CHANGE` settings (see :func:`resume_state`).
     """
     out_dir = Path(out_dir)
     if len(val_set) == 0:
@@ -269,12 +283,12 @@ def train(
     torch.set_num_threads(settings.threads)
     ddp = Distributed(settings.device)
     if not ddp.main:
-        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp)
+        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp, force)
     with lock_run_folder(out_dir):  # a second process training into out_dir fails at once
-        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp)
+        return _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp, force)
 
 
-def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp) -> dict[str, Any]:
+def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_epoch_end, ddp, force=False) -> dict[str, Any]:
     seed_everything(settings.seed)
     model = stage.model.to(ddp.device)
     optimizer = torch.optim.AdamW(
@@ -292,7 +306,7 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
         raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another output folder")
     fingerprint = data_fingerprint(fit_set, val_set)
     if resume and last_path.exists():
-        resume_state(stage, out_dir, fingerprint)  # same config and data, or an error naming what changed
+        resume_state(stage, out_dir, fingerprint, force)  # same config and data, or an error naming what changed
         tensors, meta = read_checkpoint(last_path)
         load_model_weights(model, tensors, last_path)
         load_optimizer_state(optimizer, tensors, meta)
@@ -317,9 +331,9 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
     steps_per_epoch = math.ceil((len(fit_set) // ddp.world if ddp.enabled else len(fit_set)) / per_rank_batch)
     total_steps = max(1, settings.epochs * steps_per_epoch)
     if settings.ema and not settings.ema_warmup and 1 / (1 - settings.ema) > total_steps / 3 and ddp.main and start_epoch == 0:
-        warnings.warn(f"{stage.name}: the EMA time constant 1 / (1 - {settings.ema}) = {1 / (1 - settings.ema):.0f} "
+        checks.warn(f"{stage.name}: the EMA time constant 1 / (1 - {settings.ema}) = {1 / (1 - settings.ema):.0f} "
                       f"steps is more than a third of the run's {total_steps} steps, so the averaged weights "
-                      "keep much of their initial values; set ema_warmup: true or a smaller ema", stacklevel=2)
+                      "keep much of their initial values; set ema_warmup: true or a smaller ema")
     writer = _tensorboard(out_dir) if ddp.main else None
     log_path = out_dir / "log.jsonl"
     if ddp.main:
@@ -384,7 +398,7 @@ def _train(stage, settings, fit_set, val_set, out_dir, resume, progress_bar, on_
             save_checkpoint(last_path, model, _meta(stage, epoch + 1, step, best, best_epoch, record, fingerprint),
                             optimizer, extra)
             with open(log_path, "a") as f:
-                f.write(json.dumps(record) + "\n")
+                f.write(finite_json(record, indent=None) + "\n")
             if writer is not None:
                 for k, v in record.items():
                     if isinstance(v, (int, float)) and k != "epoch":

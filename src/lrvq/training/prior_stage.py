@@ -49,7 +49,7 @@ class PriorStage:
             meta = init_weights(self.model.denoiser, init, "denoiser")
             self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
         self.input_files = [Path(vqvae_path), *([resolve_checkpoint(str(init))] if init is not None else []),
-                            *dataset_files(cfg.data.dataset)]
+                            *dataset_files(cfg.data.dataset, cfg.data.data_dir)]
 
     def inputs(self) -> list[Path]:
         """The files this run reads (--vqvae, --init, its dataset's CSV): the loop refuses a run

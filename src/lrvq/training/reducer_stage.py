@@ -27,6 +27,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
+from lrvq import checks
 from lrvq.checkpoints import file_sha256, info_from_dict
 from lrvq.config import Config
 from lrvq.data.batch import SceneBatch, SceneSet
@@ -87,22 +88,47 @@ def cached_guesses(folder: Path, model: LRVQ, scenes: SceneSet, samples: int, st
     folder.mkdir(parents=True, exist_ok=True)
     key = {**key, "samples": samples, "seed": seed, "scene_ids": scenes.scenes.scene_ids.tolist()}
     key_file = folder / "key.json"
-    if key_file.exists() and json.loads(key_file.read_text()) != key:
+    if key_file.exists() and _read_key(key_file) != key:
         for old in folder.glob("*.safetensors"):
             old.unlink()
     atomic_write(key_file, lambda tmp: Path(tmp).write_text(json.dumps(key)))
     parts = []
     starts = range(0, len(scenes), GUESS_CHUNK_SCENES)
+    T = model.vqvae.future_len
     for i, start in enumerate(starts):
         path = folder / f"{start:07d}.safetensors"
-        chunk = scenes.subset(np.arange(start, min(start + GUESS_CHUNK_SCENES, len(scenes))))
-        if path.exists():
-            g = load_file(str(path))["guesses"]
-        else:
+        chunk = scenes._take(np.arange(start, min(start + GUESS_CHUNK_SCENES, len(scenes))))
+        g = _cached_chunk(path, (chunk.num_agents, samples, T, 2)) if path.exists() else None
+        if g is None:
             g = draw_guesses(model, chunk, samples, steps, seed, desc=f"{desc} {i + 1}/{len(starts)}")
             atomic_write(path, lambda tmp, g=g: save_file({"guesses": g.contiguous()}, tmp))
         parts.append(g)
     return torch.cat(parts)
+
+
+def _read_key(key_file: Path) -> Any:
+    """A cache folder's key.json, or None (with a one-line notice) when it cannot be read: the
+    cache is then drawn again."""
+    try:
+        return json.loads(key_file.read_text())
+    except (OSError, ValueError) as e:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        checks.warn(f"guess cache key {key_file} cannot be read ({e}); its guesses are drawn again")
+        return None
+
+
+def _cached_chunk(path: Path, shape: tuple) -> torch.Tensor | None:
+    """The guesses of one cached chunk, checked against what it must hold (its shape, finite
+    values); None, with a one-line notice naming the file, when it is damaged: it is drawn again."""
+    try:
+        g = load_file(str(path))["guesses"].clone()  # own memory, not a map of a file that may change
+        problem = (None if tuple(g.shape) == shape and torch.isfinite(g).all()
+                   else f"shape {tuple(g.shape)} for {shape}" if tuple(g.shape) != shape else "non-finite values")
+    except Exception as e:  # noqa: BLE001 (safetensors raises its own error types: a truncated file, ...)
+        problem = f"{type(e).__name__}: {e}"
+    if problem is None:
+        return g
+    checks.warn(f"guess cache chunk {path} is damaged ({problem}); drawing it again")
+    return None
 
 
 def first_agents(scenes: SceneSet, max_agents: int, seed: int) -> SceneSet:
@@ -171,7 +197,7 @@ class ReducerStage:
                          "kmeans_restarts": self.model.kmeans_restarts}
         from lrvq.data import dataset_files
 
-        self.input_files = [Path(resolved), *dataset_files(own.data.dataset)]
+        self.input_files = [Path(resolved), *dataset_files(own.data.dataset, self.data_dir)]
         self.fit_bank: GuessBank | None = None
         self.val_bank: GuessBank | None = None
         self.shift: dict[str, float] = {}

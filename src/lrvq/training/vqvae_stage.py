@@ -47,7 +47,7 @@ class VQVAEStage:
             self.init, self.init_sha256 = portable_path(init), meta["init_sha256"]
             self.init_lambda_xi = float(meta.get("lambda_xi", 1.0))
         self.input_files = [*([resolve_checkpoint(str(init))] if init is not None else []),
-                            *dataset_files(cfg.data.dataset)]
+                            *dataset_files(cfg.data.dataset, cfg.data.data_dir)]
 
     def inputs(self) -> list[Path]:
         """The files this run reads (its --init checkpoint, its dataset's CSV): the loop refuses a
