@@ -690,7 +690,8 @@ def readme_times() -> list[str]:
         c = t["commands"].get(name)
         if c:
             parts.append(f"{what} {c['median_s'] / 60:.1f} min (median; {c['min_s'] / 60:.1f}-{c['max_s'] / 60:.1f})")
-    return [f"Measured from a fresh clone, install included, {t['repeats']} runs each: " + ", ".join(parts)
+    fresh = ", no data folder and empty caches" if "no data folder anywhere" in t.get("how", "") else ""
+    return [f"Measured from a fresh clone, install included{fresh}, {t['repeats']} runs each: " + ", ".join(parts)
             + f"; {t['cpu']}, {t['cores']} cores, {t['measured']} (`python bench/time_readme_commands.py`)."]
 
 
