@@ -33,7 +33,7 @@ def measure(python: str, seeds: list[int], limit: int, tests: bool, log=print) -
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
     env.pop("LRVQ_DATA", None)
     version = _run([python, "-c", "import torch; print(torch.__version__)"], env).stdout.strip()
-    out = {"python": python, "torch": version, "evaluations": []}
+    out = {"venv": Path(python).parent.parent.name, "torch": version, "evaluations": []}  # no machine's paths
     if tests:
         start = time.perf_counter()
         p = _run([python, "-m", "pytest", "-o", "addopts=--import-mode=importlib", "-q", "-p", "no:cacheprovider"], env)
