@@ -126,12 +126,7 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
             f"csv-{path.stem}", "all", {**window, "path": str(path)}, tracks_csv.VERSION, [path],
             lambda: tracks_csv.window_tracks_csv(path, **window), content_hash=True,
         )
-    try:
-        where = data_source(kind, data_dir)
-    except DataError:
-        if kind == "nba":  # read_nba raises the message that says the LED set is not built yet
-            sports.read_nba(Path(_sports_file(kind, source)), led=True)
-        raise
+    where = data_source(kind, data_dir)  # nba's catalog entry says the LED set is not built yet
     if kind == "sdd":
         path = where.file(sdd.sdd_file(source), "SDD TrajNet CSV")
         return cached_arrays("sdd", source, {}, sdd.VERSION, [path], lambda: sdd.read_sdd(_checked(where, [path])[0]))
@@ -141,9 +136,7 @@ def _arrays(kind: str, arg: str, source: str, data_dir: str | None, opts: dict) 
         build = lambda: ethucy.window_ethucy(_checked(where, recordings), min_agents=int(opts["min_agents"]),  # noqa: E731
                                              frame_stride=opts["frame_stride"])
         return cached_arrays(f"ethucy-{arg}", source, opts, ethucy.VERSION, files, build)
-    if kind == "nba" and not (where.root / _sports_file(kind, source)).is_file():
-        sports.read_nba(where.root / _sports_file(kind, source), led=True)
-    path = where.file(_sports_file(kind, source), f"{kind} data")
+    path = where.file(_sports_file(kind, source), sports.NBA_LED_HINT if kind == "nba" else f"{kind} data")
     if kind == "nfl":
         build = lambda: sports.read_nfl(path, nfl_2017_only=bool(opts["nfl_2017_only"]))  # noqa: E731
         return cached_arrays("nfl", source, opts, sports.VERSION, [path], build)

@@ -29,11 +29,11 @@ def _line(df: pd.DataFrame, positions) -> int:
     return int(df.index[np.asarray(positions)].min()) + 2
 
 
-def check_rows(path: Path, df: pd.DataFrame, length: int) -> None:
+def check_rows(path: Path, df: pd.DataFrame, length: int) -> pd.DataFrame:
     """The rules of a TrajNet CSV, each failure naming the file, the line and the rule: finite
     values; frames whole, not negative and on the annotation grid (every ``FRAME_STEP``-th video
     frame); one row per (metaId, frame); ``length`` rows per metaId, ``FRAME_STEP`` frames apart,
-    of one track of one video."""
+    of one track of one video. Returns the rows sorted by (metaId, frame)."""
     numbers = df[["frame", "trackId", "x", "y", "metaId"]]
     bad = ~np.isfinite(numbers.to_numpy(np.float64))
     if bad.any():
@@ -69,6 +69,7 @@ def check_rows(path: Path, df: pd.DataFrame, length: int) -> None:
             rule = (f"its frames are not {FRAME_STEP} apart" if column == "frame"
                     else f"its rows name more than one {column}")
             raise DataError(f"{path}: line {int(order.index[i]) + 2}: metaId {meta[i]:g}: {rule}")
+    return order
 
 
 def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, np.ndarray]:
@@ -89,8 +90,7 @@ def read_sdd(path: Path, past_len: int = 8, future_len: int = 12) -> dict[str, n
         if len(bad):
             raise DataError(f"{path}: line {bad[0] + 2}: column {column!r} holds {df[column].iloc[bad[0]]!r}, not a number")
         df[column] = values
-    check_rows(path, df, length)
-    df = df.sort_values(["metaId", "frame"], kind="stable")
+    df = check_rows(path, df, length)
     meta, first, sizes = np.unique(df["metaId"].to_numpy(), return_index=True, return_counts=True)
     traj = df[["x", "y"]].to_numpy(np.float32).reshape(-1, length, 2)
     start = df["frame"].to_numpy()[first]

@@ -73,11 +73,9 @@ def read_nfl(path: Path, past_len: int = 8, future_len: int = 16, nfl_2017_only:
     return {"past": traj[:, :, :past_len], "future": traj[:, :, past_len:], **_games(path, z, len(traj))}
 
 
-def read_nba(path: Path, past_len: int = 10, future_len: int = 20, led: bool = False):
+def read_nba(path: Path, past_len: int = 10, future_len: int = 20):
     """(N, 11, T, 2) LED metres from int16 hundredths of a foot (ball is agent 10)."""
-    if not path.is_file():
-        raise DataError(f"data file {path} not found" + (f": {NBA_LED_HINT}" if led else ""))
-    z = _load(path)
+    z = _load(require_file(path))
     if "traj" not in z:
         raise DataError(f"{path}: no 'traj' array")
     traj = z["traj"]
